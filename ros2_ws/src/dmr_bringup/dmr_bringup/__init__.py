@@ -1,0 +1,1 @@
+"""Launcher and CLI, configuration and scenarios, MCAP recorder, replay, reports and benchmarks for DMR."""

@@ -1,0 +1,25 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "dmr_bringup"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="DMR maintainers",
+    maintainer_email="maintainers@dmr.invalid",
+    description=("Launcher and CLI, configuration and scenarios, MCAP recorder, replay, reports and benchmarks for DMR."),
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [],
+    },
+)

@@ -1,0 +1,434 @@
+"""The docked-mobile-robot (DMR) model of Section II of the paper.
+
+Symbols follow Table I. Generalised coordinates q = [x2, y2, th2, th1] (follower centre of mass,
+follower heading, leader heading), quasi-velocities z = [v1 cos(th1 - th2), w1] (7), wheel
+torques tau = [tau_R, tau_L]. d1 = d2 = 0 as the paper assumes.
+
+Two misprints of the paper are corrected here (../shared/paper/NOTES.md, tests prove both):
+
+* B(q), eq. (6): rows 3 and 4 are swapped in print. The virtual work of the wheel forces
+  (tau_R + tau_L)/r along the leader heading and the yaw moment b (tau_R - tau_L)/r gives
+  B = (1/r) [[c1, c1], [s1, s1], [h2 s12, h2 s12], [b, -b]], so that
+  B_bar = J^T B = (1/r) [[1/c12, 1/c12], [b, -b]].
+* a44 = I1 + h1^2 (m1 + mo1), not I1 + h1 h2 (m1 + mo1) (kinetic energy of the leader).
+
+The matrix methods (`M`, `V`, `B`, `A`, `J`, `J_dot`, `M_bar`, `V_bar`, `B_bar`) are the
+paper's, literally. `zdot` evaluates (9) in closed form, in the frame that rotates with the
+follower (the reduced dynamics are invariant under rotations of the world frame, so they depend
+only on th1 - th2); `zdot_batch` is the same closed form over arrays. Both are checked against
+the matrix form in the tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from types import SimpleNamespace
+
+import numpy as np
+
+# |cos(th1 - th2)| below this is treated as jack-knife (Assumption 1): M_bar is unbounded there.
+JACKKNIFE_COS_MIN = 1e-3
+
+
+class JackknifeError(ValueError):
+    """The state is at (or numerically at) the jack-knife singularity |th1 - th2| = pi/2."""
+
+
+@dataclass(frozen=True)
+class DMRParams:
+    """Physical parameters (Table II defaults; r and the motor constants are not in the paper).
+
+    Lengths in m, masses in kg, inertias in kg m^2. The motor of each wheel is the DC gear motor
+    model tau = motor_gain * V - motor_damping * omega_wheel (NOTES.md: 6 V Pololu 75:1 micro
+    metal gearmotor); voltages are limited to +-voltage_limit.
+    """
+
+    b: float = 0.085  # half the wheel separation of the leader
+    r: float = 0.035  # wheel radius
+    h1: float = 0.05  # joint to leader centre of mass (0 is allowed: the unmodeled-dynamics model)
+    h2: float = 0.05  # joint to follower centre of mass
+    m1: float = 0.65
+    m2: float = 0.55
+    mo1: float = 0.05  # docking link mass carried by the leader
+    mo2: float = 0.05  # docking link mass carried by the follower
+    I1: float = 0.0026
+    I2: float = 0.0026
+    motor_gain: float = 0.016  # a, N m / V (stall torque per volt)
+    motor_damping: float = 0.002  # c, N m s / rad (stall torque / no-load speed)
+    voltage_limit: float = 5.0  # V
+
+    # Fields that may be zero: h1 = 0 is the paper's unmodeled-dynamics nominal model.
+    _NON_NEGATIVE = ("h1", "mo1", "mo2", "motor_damping")
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError(f"DMRParams.{f.name} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"DMRParams.{f.name} must be finite, got {value!r}")
+            if f.name in self._NON_NEGATIVE:
+                if value < 0:
+                    raise ValueError(f"DMRParams.{f.name} must be >= 0, got {value!r}")
+            elif value <= 0:
+                raise ValueError(f"DMRParams.{f.name} must be > 0, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+
+    @classmethod
+    def from_dict(cls, values: dict) -> DMRParams:
+        """Build from a mapping (e.g. a YAML section); unknown keys are errors naming the key."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown DMRParams field(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        return cls(**values)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def with_(self, **changes) -> DMRParams:
+        return replace(self, **changes)
+
+    @property
+    def leader_mass(self) -> float:
+        """m1 + mo1: the mass that moves with the leader's centre of mass."""
+        return self.m1 + self.mo1
+
+    @property
+    def follower_mass(self) -> float:
+        return self.m2 + self.mo2
+
+
+# The three cases of Section V as (true plant, nominal model) parameter sets.
+CASES = ("nominal", "measurement_noise", "unmodeled_dynamics", "parametric_uncertainty")
+
+
+def case_params(case: str, base: DMRParams | None = None) -> tuple[DMRParams, DMRParams]:
+    """Return (true, nominal) parameters for one of the paper's cases.
+
+    measurement_noise: nominal = true. unmodeled_dynamics: the model ignores the leader's hitch
+    offset (nominal h1 = 0, true h1 = 0.05 m). parametric_uncertainty: the true leader is 15 %
+    heavier (m1 = 1.15 x nominal).
+    """
+    base = base or DMRParams()
+    if case in ("nominal", "measurement_noise"):
+        return base, base
+    if case == "unmodeled_dynamics":
+        return base, base.with_(h1=0.0)
+    if case == "parametric_uncertainty":
+        return base.with_(m1=1.15 * base.m1), base
+    raise ValueError(f"unknown case {case!r}; expected one of {', '.join(CASES)}")
+
+
+def jackknife_margin(q) -> float:
+    """Margin to the jack-knife (Assumption 1): pi/2 - |th1 - th2| (wrapped), in rad."""
+    phi = _wrap(q[3] - q[2])
+    return math.pi / 2 - abs(phi)
+
+
+def _wrap(angle):
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+class DMRModel:
+    """Dynamics (5)-(9) of the docked robots for one parameter set."""
+
+    def __init__(self, params: DMRParams | None = None):
+        self.params = params or DMRParams()
+        p = self.params
+        # Constants of the closed form, computed once.
+        self._mA = p.leader_mass
+        self._mB = p.follower_mass
+        self._h1, self._h2, self._b, self._r = p.h1, p.h2, p.b, p.r
+        self._I1, self._I2 = p.I1, p.I2
+        mA, mB = p.leader_mass, p.follower_mass
+        g = p.I2 / p.h2**2
+        self._k = SimpleNamespace(
+            h1=p.h1,
+            h2=p.h2,
+            ih2=1.0 / p.h2,
+            ir=1.0 / p.r,
+            b_r=p.b / p.r,
+            mA=mA,
+            mB=mB,
+            g=g,
+            mB_g=mB - g,
+            a11=mA + mB,
+            a33=p.I2 + p.h2**2 * mA,
+            mAh2=mA * p.h2,
+            I1=p.I1,
+        )
+
+    # ----------------------------------------------------------------- matrices of the paper
+    def M(self, q):
+        """Inertia matrix M(q) of (5), with a44 corrected to I1 + h1^2 (m1 + mo1)."""
+        _, _, th2, th1 = q
+        p, mA = self.params, self._mA
+        c1, s1, c2, s2 = math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2)
+        c12 = math.cos(th1 - th2)
+        a11 = mA + self._mB
+        a13, a14 = -p.h2 * mA * s2, -p.h1 * mA * s1
+        a23, a24 = p.h2 * mA * c2, p.h1 * mA * c1
+        a33, a44 = p.I2 + p.h2**2 * mA, p.I1 + p.h1**2 * mA
+        a34 = p.h1 * p.h2 * mA * c12
+        return np.array(
+            [
+                [a11, 0.0, a13, a14],
+                [0.0, a11, a23, a24],
+                [a13, a23, a33, a34],
+                [a14, a24, a34, a44],
+            ]
+        )
+
+    def V(self, q, q_dot):
+        """Centrifugal and Coriolis matrix V(q, q_dot) of (5), as printed."""
+        _, _, th2, th1 = q
+        th2d, th1d = q_dot[2], q_dot[3]
+        p, mA = self.params, self._mA
+        c1, s1, c2, s2 = math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2)
+        s12 = math.sin(th1 - th2)
+        k = p.h1 * p.h2 * mA
+        return np.array(
+            [
+                [0.0, 0.0, -p.h2 * mA * c2 * th2d, -p.h1 * mA * c1 * th1d],
+                [0.0, 0.0, -p.h2 * mA * s2 * th2d, -p.h1 * mA * s1 * th1d],
+                [0.0, 0.0, 0.0, -k * s12 * th1d],
+                [0.0, 0.0, k * s12 * th2d, 0.0],
+            ]
+        )
+
+    def B(self, q):
+        """Input matrix B(q) of (5) with the rows for th2 and th1 in the physically right order."""
+        _, _, th2, th1 = q
+        p = self.params
+        c1, s1 = math.cos(th1), math.sin(th1)
+        hs = p.h2 * math.sin(th1 - th2)
+        return np.array([[c1, c1], [s1, s1], [hs, hs], [p.b, -p.b]]) / p.r
+
+    def A(self, q):
+        """Nonholonomic constraint matrix A(q) of (4)-(5): A(q) q_dot = 0."""
+        _, _, th2, th1 = q
+        p = self.params
+        c1, s1, c2, s2 = math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2)
+        return np.array(
+            [
+                [s1, -c1, -p.h2 * math.cos(th1 - th2), -p.h1],
+                [s2, -c2, 0.0, 0.0],
+            ]
+        )
+
+    def J(self, q):
+        """J(q) of (8): q_dot = J(q) z (6). Raises JackknifeError where tan(th1 - th2) blows up."""
+        _, _, th2, th1 = q
+        p = self.params
+        c12 = self._cos12(th1 - th2)
+        s12 = math.sin(th1 - th2)
+        c2, s2 = math.cos(th2), math.sin(th2)
+        return np.array(
+            [
+                [c2, p.h1 * c2 * s12],
+                [s2, p.h1 * s2 * s12],
+                [s12 / c12 / p.h2, -p.h1 / p.h2 * c12],
+                [0.0, 1.0],
+            ]
+        )
+
+    def J_dot(self, q, q_dot):
+        """Time derivative of J(q) along q_dot."""
+        _, _, th2, th1 = q
+        th2d, th1d = q_dot[2], q_dot[3]
+        p = self.params
+        c12 = self._cos12(th1 - th2)
+        s12 = math.sin(th1 - th2)
+        c2, s2 = math.cos(th2), math.sin(th2)
+        phid = th1d - th2d
+        return np.array(
+            [
+                [-s2 * th2d, p.h1 * (-s2 * th2d * s12 + c2 * c12 * phid)],
+                [c2 * th2d, p.h1 * (c2 * th2d * s12 + s2 * c12 * phid)],
+                [phid / (p.h2 * c12**2), p.h1 / p.h2 * s12 * phid],
+                [0.0, 0.0],
+            ]
+        )
+
+    def M_bar(self, q):
+        """Reduced inertia J^T M J of (9)."""
+        J = self.J(q)
+        return J.T @ self.M(q) @ J
+
+    def V_bar(self, q, q_dot):
+        """Reduced Coriolis matrix J^T (M J_dot + V J) of (9)."""
+        J = self.J(q)
+        return J.T @ (self.M(q) @ self.J_dot(q, q_dot) + self.V(q, q_dot) @ J)
+
+    def B_bar(self, q):
+        """Reduced input matrix J^T B = (1/r) [[1/c12, 1/c12], [b, -b]]."""
+        _, _, th2, th1 = q
+        c12 = self._cos12(th1 - th2)
+        p = self.params
+        return np.array([[1.0 / c12, 1.0 / c12], [p.b, -p.b]]) / p.r
+
+    # ----------------------------------------------------------------- kinematics
+    def qdot(self, q, z):
+        """q_dot = J(q) z, eq. (6)."""
+        _, _, th2, th1 = q
+        z1, z2 = z
+        c12 = self._cos12(th1 - th2)
+        s12 = math.sin(th1 - th2)
+        v2 = z1 + self._h1 * s12 * z2  # follower speed, (3)
+        return np.array(
+            [
+                v2 * math.cos(th2),
+                v2 * math.sin(th2),
+                (z1 * s12 / c12 - self._h1 * c12 * z2) / self._h2,
+                z2,
+            ]
+        )
+
+    def leader_pose(self, q):
+        """(x1, y1, th1) from (1)-(2)."""
+        x2, y2, th2, th1 = q
+        return (
+            x2 + self._h2 * math.cos(th2) + self._h1 * math.cos(th1),
+            y2 + self._h2 * math.sin(th2) + self._h1 * math.sin(th1),
+            th1,
+        )
+
+    def leader_velocity(self, q, z):
+        """(v1, w1) from z: v1 = z1 / cos(th1 - th2), w1 = z2."""
+        return z[0] / self._cos12(q[3] - q[2]), z[1]
+
+    def z_from_velocity(self, q, v1, w1):
+        """z = [v1 cos(th1 - th2), w1], eq. (7)."""
+        return np.array([v1 * math.cos(q[3] - q[2]), w1])
+
+    def wheel_speeds(self, q, z):
+        """Wheel angular speeds (omega_R, omega_L) in rad/s from the leader's v1, w1."""
+        v1, w1 = self.leader_velocity(q, z)
+        return (v1 + self._b * w1) / self._r, (v1 - self._b * w1) / self._r
+
+    def to_state(self, q, z):
+        """x = [x1, y1, th1, th2, x1_dot, y1_dot, th1_dot, th2_dot] (Section IV) from (q, z)."""
+        x1, y1, th1 = self.leader_pose(q)
+        v1, w1 = self.leader_velocity(q, z)
+        th2d = self.qdot(q, z)[2]
+        return np.array([x1, y1, th1, q[2], v1 * math.cos(th1), v1 * math.sin(th1), w1, th2d])
+
+    def from_state(self, x):
+        """(q, z) from x. The leader velocity is projected on its heading (no lateral slip)."""
+        x1, y1, th1, th2, x1d, y1d, th1d, _ = x
+        q = np.array(
+            [
+                x1 - self._h2 * math.cos(th2) - self._h1 * math.cos(th1),
+                y1 - self._h2 * math.sin(th2) - self._h1 * math.sin(th1),
+                th2,
+                th1,
+            ]
+        )
+        v1 = x1d * math.cos(th1) + y1d * math.sin(th1)
+        return q, np.array([v1 * math.cos(th1 - th2), th1d])
+
+    # ----------------------------------------------------------------- dynamics (9)
+    def zdot(self, q, z, tau):
+        """z_dot = M_bar^-1 (-V_bar z + B_bar tau), eq. (9), in closed form.
+
+        Evaluated in the follower frame (th2 = 0, th1 = th1 - th2): J, J_dot, M and V J z there
+        reduce to a few scalars. Equal to the matrix form to rounding (see the tests).
+        """
+        return self._zdot_closed(q[3] - q[2], z[0], z[1], tau[0], tau[1], math, check=True)
+
+    def zdot_batch(self, q, z, tau):
+        """Vectorised (9) for N states: q (N, 4), z (N, 2), tau (N, 2) or (2,); returns (N, 2)."""
+        q = np.asarray(q, dtype=float)
+        z = np.asarray(z, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        if tau.ndim == 1:
+            tR, tL = tau[0], tau[1]
+        else:
+            tR, tL = tau[:, 0], tau[:, 1]
+        out = np.empty_like(z)
+        out[:, 0], out[:, 1] = self._zdot_closed(q[:, 3] - q[:, 2], z[:, 0], z[:, 1], tR, tL, np, check=True)
+        return out
+
+    def _zdot_closed(self, phi, z1, z2, tR, tL, xp, check):
+        """Closed form of (9) in the follower frame (th2 = 0), for floats (xp=math) or arrays.
+
+        q_dot there is [v2, 0, w2, w1] with follower speed v2 and yaw rates w2, w1 = z2.
+        Written to keep the number of array operations small: it is the particle filter's
+        hot path.
+        """
+        c = xp.cos(phi)
+        s = xp.sin(phi)
+        if check:
+            self._check_cos(c, phi)
+        k = self._k
+        ic = 1.0 / c
+        t = s * ic
+        hs = k.h1 * s
+        hc = k.h1 * c
+        hsz2 = hs * z2
+        v2 = z1 + hsz2
+        w2 = (z1 * t - hc * z2) * k.ih2
+        phid = z2 - w2
+        w1sq = z2 * z2
+        w2sq = w2 * w2
+        # J_dot z, rows x2, y2, th2 (the th1 row is zero)
+        r1 = hc * phid * z2
+        r2 = w2 * v2
+        r3 = phid * (z1 * ic * ic + hsz2) * k.ih2
+        # n = M J_dot z + V q_dot, rows x2, th2, th1 (the y2 row meets a zero row of J)
+        n1 = k.a11 * r1 - k.mAh2 * w2sq - k.mA * hc * w1sq
+        n3 = k.mAh2 * r2 + k.a33 * r3 - k.mAh2 * hs * w1sq
+        n4 = k.mA * (hc * (r2 + k.h2 * r3) + hs * (k.h2 * w2sq - r1))
+        # f = B_bar tau - V_bar z, with V_bar z = J^T n
+        f1 = (tR + tL) * k.ir * ic - (n1 + t * k.ih2 * n3)
+        f2 = k.b_r * (tR - tL) - (hs * n1 - hc * k.ih2 * n3 + n4)
+        # M_bar from the kinetic energy written in z (T = z^T M_bar z / 2)
+        m11 = k.mB + k.mA * ic * ic + k.g * t * t
+        m12 = hs * k.mB_g
+        m22 = k.mB * hs * hs + k.g * hc * hc + k.I1
+        idet = 1.0 / (m11 * m22 - m12 * m12)
+        return (m22 * f1 - m12 * f2) * idet, (m11 * f2 - m12 * f1) * idet
+
+    def kinetic_energy(self, q, z):
+        """0.5 q_dot^T M q_dot, with q_dot = J z."""
+        qd = self.qdot(q, z)
+        return 0.5 * qd @ self.M(q) @ qd
+
+    def jackknife_report(self, q):
+        """Margin to jack-knife in rad (pi/2 - |th1 - th2|) and the condition number of M_bar."""
+        margin = jackknife_margin(q)
+        if abs(math.cos(q[3] - q[2])) < JACKKNIFE_COS_MIN:
+            return {"margin": margin, "M_bar_condition": math.inf}
+        return {"margin": margin, "M_bar_condition": float(np.linalg.cond(self.M_bar(q)))}
+
+    # ----------------------------------------------------------------- guards
+    @staticmethod
+    def _cos12(phi):
+        c = math.cos(phi)
+        DMRModel._check_cos(c, phi)
+        return c
+
+    @staticmethod
+    def _check_cos(c, phi):
+        if isinstance(c, float):
+            if abs(c) >= JACKKNIFE_COS_MIN:  # fast path for scalars (NaN fails the comparison)
+                return
+            if math.isnan(c):
+                raise ValueError(f"non-finite state: th1 - th2 = {phi!r}")
+            raise JackknifeError(
+                f"jack-knife (Assumption 1): |th1 - th2| = {abs(phi):.4f} rad is at pi/2 (|cos| < {JACKKNIFE_COS_MIN}); M_bar is singular"
+            )
+        if np.abs(c).min() >= JACKKNIFE_COS_MIN:  # one pass; NaN fails the comparison
+            return
+        if np.any(np.isnan(c)):
+            raise ValueError(f"non-finite state: th1 - th2 is NaN for {int(np.isnan(c).sum())} of {np.size(c)} states")
+        bad = np.abs(c) < JACKKNIFE_COS_MIN
+        if np.any(bad):
+            where = np.flatnonzero(np.atleast_1d(bad))
+            angle = float(np.atleast_1d(phi)[where[0]])
+            raise JackknifeError(
+                f"jack-knife (Assumption 1): |th1 - th2| = {abs(angle):.4f} rad is at pi/2 "
+                f"(|cos| < {JACKKNIFE_COS_MIN}) for {where.size} of {np.size(c)} states; M_bar is singular"
+            )

@@ -1,0 +1,1 @@
+"""Particle-filter velocity estimator (Algorithm 1) and the estimator node."""

@@ -1,0 +1,53 @@
+"""Wheel torque to wheel voltage: the inverse of the plant's DC motor model.
+
+Per wheel the motor gives tau = a V - c omega_wheel (dmr_dynamics.plant), so the voltage that
+produces a wanted torque is V = (tau + c omega_wheel) / a, with omega_wheel = (v1 +- b w1) / r
+taken from the latest velocity estimate (back-EMF compensation; switchable). The result is
+clamped to +-voltage_limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class MotorMap:
+    motor_gain: float = 0.016  # a, N m / V
+    motor_damping: float = 0.002  # c, N m s / rad
+    wheel_radius: float = 0.035  # r, m
+    half_track: float = 0.085  # b, m
+    voltage_limit: float = 5.0  # V
+    back_emf_compensation: bool = True
+
+    def __post_init__(self):
+        for name in ("motor_gain", "wheel_radius", "half_track", "voltage_limit"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if not (math.isfinite(self.motor_damping) and self.motor_damping >= 0):
+            raise ValueError(f"motor_damping must be a finite number >= 0, got {self.motor_damping!r}")
+
+    def voltages(self, tau_right: float, tau_left: float, v1: float = 0.0, w1: float = 0.0):
+        """(V_R, V_L, clamped): the voltages for the torques; clamped is True if either hit the limit.
+
+        Finite input is assumed; the bridge rejects NaN or infinite commands before calling this.
+        """
+        vr, vl = tau_right / self.motor_gain, tau_left / self.motor_gain
+        if self.back_emf_compensation:
+            k = self.motor_damping / (self.motor_gain * self.wheel_radius)
+            vr += k * (v1 + self.half_track * w1)
+            vl += k * (v1 - self.half_track * w1)
+        lim = self.voltage_limit
+        clamped = abs(vr) > lim or abs(vl) > lim
+        return max(-lim, min(lim, vr)), max(-lim, min(lim, vl)), clamped
+
+    def torque_limits(self, v1: float = 0.0, w1: float = 0.0):
+        """Largest |torque| each wheel can get at this speed: (right, left) as (min, max) pairs."""
+        out = []
+        for sign in (1.0, -1.0):
+            omega = (v1 + sign * self.half_track * w1) / self.wheel_radius
+            back = self.motor_damping * omega if self.back_emf_compensation else 0.0
+            out.append((-self.motor_gain * self.voltage_limit - back, self.motor_gain * self.voltage_limit - back))
+        return tuple(out)

@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>dmr_xbee_bridge</name>
+  <version>0.1.0</version>
+  <description>XBee API-frame serial protocol, torque-to-voltage motor map, the xbee_bridge node and the robot-side link emulator.</description>
+  <maintainer email="maintainers@dmr.invalid">DMR maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>python3-serial</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
