@@ -20,6 +20,9 @@ setup(
     description=("XBee API-frame serial protocol, torque-to-voltage motor map, the xbee_bridge node and the robot-side link emulator."),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "xbee_bridge = dmr_xbee_bridge.bridge_node:main",
+            "dmr_robot_emulator = dmr_xbee_bridge.robot_emulator:main",
+        ],
     },
 )

@@ -1,6 +1,7 @@
 """The motor map inverts the plant's motor model."""
 
 import pytest
+
 from dmr_dynamics.model import DMRParams
 from dmr_dynamics.plant import Plant
 from dmr_xbee_bridge.motor import MotorMap

@@ -9,9 +9,10 @@ from digi.xbee.models.status import DiscoveryStatus, TransmitStatus
 from digi.xbee.packets.base import XBeePacket
 from digi.xbee.packets.common import ReceivePacket, TransmitPacket, TransmitStatusPacket
 from digi.xbee.packets.factory import build_frame as digi_build_frame
-from dmr_xbee_bridge import protocol as P
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from dmr_xbee_bridge import protocol as P
 
 LEADER = 0x0013A200400A0127
 
