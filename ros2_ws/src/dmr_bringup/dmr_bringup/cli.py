@@ -23,6 +23,48 @@ def _bench(args) -> int:
     return 0
 
 
+def _simulate(args) -> int:
+    import json
+
+    from .closed_loop import simulate
+    from .scenario import load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+        changes = {
+            k: v
+            for k, v in (("controller", args.controller), ("seed", args.seed), ("estimator", args.estimator), ("duration", args.duration))
+            if v is not None
+        }
+        scenario = scenario.with_(**changes)
+        result = simulate(scenario)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"dmr simulate: {exc}", file=sys.stderr)
+        return 2
+    data = result.to_json()
+    e, es = data["e_rms"], data["e_rms_steady"]
+    print(
+        f"{scenario.name}: controller {scenario.controller}, estimator {scenario.estimator}, case {scenario.case}, "
+        f"seed {scenario.seed}, {scenario.duration:g} s"
+    )
+    print(f"  e_rms        x {e['x'] * 100:6.2f} cm  y {e['y'] * 100:6.2f} cm  theta {e['theta']:.3f} rad")
+    print(f"  e_rms steady x {es['x'] * 100:6.2f} cm  y {es['y'] * 100:6.2f} cm  theta {es['theta']:.3f} rad")
+    print(f"  e_ss (%)     x {data['e_ss']['x']:.2f}  y {data['e_ss']['y']:.2f}  theta {data['e_ss']['theta']:.2f}")
+    print(
+        f"  voltage std  right {data['voltage_std']['right']:.2f} V  left {data['voltage_std']['left']:.2f} V;"
+        f" saturated {100 * data['saturation_fraction']:.1f} % of periods"
+    )
+    if "estimation_rmse" in data:
+        est, mea = data["estimation_rmse"], data["measurement_rmse"]
+        print(
+            f"  velocity RMSE estimate v {est['v']:.4f} m/s w {est['w']:.4f} rad/s; measurement v {mea['v']:.4f} m/s w {mea['w']:.4f} rad/s"
+        )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(data, f, indent=2)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dmr", description="DMR: docked mobile robots on ROS 2 Jazzy.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -36,6 +78,15 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("mode", choices=["sim", "hardware"])
     launch.add_argument("rest", nargs=argparse.REMAINDER)
     launch.set_defaults(func=_launch)
+
+    simulate = sub.add_parser("simulate", help="run one scenario on the library-level closed loop (no ROS)")
+    simulate.add_argument("scenario", help="a shipped scenario name or a YAML file")
+    simulate.add_argument("--controller", help="override the scenario's controller")
+    simulate.add_argument("--estimator", choices=["particle_filter", "measured", "ideal"])
+    simulate.add_argument("--seed", type=int)
+    simulate.add_argument("--duration", type=float)
+    simulate.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
+    simulate.set_defaults(func=_simulate)
 
     sub.add_parser("test", help="run the whole test suite (handled by ./dmr itself)")
     return parser

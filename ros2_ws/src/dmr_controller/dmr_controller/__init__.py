@@ -1,1 +1,33 @@
-"""Reference trajectories, the SMC + robust saturation controller, baseline controllers, and the trajectory_planner and controller nodes."""
+"""Reference trajectories, the SMC + robust saturation controller, baseline controllers, and the
+trajectory_planner and controller nodes."""
+
+from .baselines import LyapunovConfig, LyapunovController, PIDConfig, PIDController
+from .smc import PRESETS, SlidingModeController, SMCConfig
+
+CONTROLLERS = ("robust", "smc", "paper", "paper_smc", "pid", "pd", "lyapunov")
+
+
+def make_controller(name: str, model, origin=(-1.0, 0.0), overrides: dict | None = None):
+    """Build a controller by name; `overrides` changes fields of its config (errors name the key)."""
+    overrides = dict(overrides or {})
+    if name in PRESETS:
+        base, cls = PRESETS[name], SlidingModeController
+    elif name in ("pid", "pd"):
+        base, cls = PIDConfig(), PIDController
+    elif name == "lyapunov":
+        base, cls = LyapunovConfig(), LyapunovController
+    else:
+        raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
+    known = set(base.to_dict())
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"unknown controller key(s) for {name}: {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    config = type(base)(**{**base.to_dict(), **overrides})
+    if cls is SlidingModeController:
+        return SlidingModeController(model, origin, config, name=name)
+    if cls is PIDController:
+        return PIDController(model, origin, config, derivative_only=name == "pd")
+    return LyapunovController(model, origin, config)
+
+
+__all__ = ["CONTROLLERS", "make_controller", "SMCConfig", "PIDConfig", "LyapunovConfig"]

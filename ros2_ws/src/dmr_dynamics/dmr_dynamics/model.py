@@ -308,6 +308,16 @@ class DMRModel:
         v1, w1 = self.leader_velocity(q, z)
         return (v1 + self._b * w1) / self._r, (v1 - self._b * w1) / self._r
 
+    def torque_limits(self, v1: float, w1: float):
+        """((min, max) for tau_R, (min, max) for tau_L) that +-voltage_limit can give at this speed,
+        from the DC motor model tau = a V - c omega_wheel."""
+        p = self.params
+        out = []
+        for omega in ((v1 + p.b * w1) / p.r, (v1 - p.b * w1) / p.r):
+            back = p.motor_damping * omega
+            out.append((-p.motor_gain * p.voltage_limit - back, p.motor_gain * p.voltage_limit - back))
+        return tuple(out)
+
     def to_state(self, q, z):
         """x = [x1, y1, th1, th2, x1_dot, y1_dot, th1_dot, th2_dot] (Section IV) from (q, z)."""
         x1, y1, th1 = self.leader_pose(q)
@@ -352,11 +362,19 @@ class DMRModel:
         return out
 
     def _zdot_closed(self, phi, z1, z2, tR, tL, xp, check):
-        """Closed form of (9) in the follower frame (th2 = 0), for floats (xp=math) or arrays.
+        """Closed form of (9) for floats (xp=math) or arrays (xp=numpy)."""
+        m11, m12, m22, vz1, vz2, ic = self._terms(phi, z1, z2, xp, check)
+        k = self._k
+        f1 = (tR + tL) * k.ir * ic - vz1  # B_bar tau - V_bar z
+        f2 = k.b_r * (tR - tL) - vz2
+        idet = 1.0 / (m11 * m22 - m12 * m12)
+        return (m22 * f1 - m12 * f2) * idet, (m11 * f2 - m12 * f1) * idet
 
-        q_dot there is [v2, 0, w2, w1] with follower speed v2 and yaw rates w2, w1 = z2.
-        Written to keep the number of array operations small: it is the particle filter's
-        hot path.
+    def _terms(self, phi, z1, z2, xp, check):
+        """M_bar (m11, m12, m22), V_bar z and 1/cos(th1 - th2), in the follower frame (th2 = 0).
+
+        There q_dot = [v2, 0, w2, w1] with follower speed v2 and yaw rates w2, w1 = z2. Written
+        to keep the number of array operations small: it is the particle filter's hot path.
         """
         c = xp.cos(phi)
         s = xp.sin(phi)
@@ -381,15 +399,26 @@ class DMRModel:
         n1 = k.a11 * r1 - k.mAh2 * w2sq - k.mA * hc * w1sq
         n3 = k.mAh2 * r2 + k.a33 * r3 - k.mAh2 * hs * w1sq
         n4 = k.mA * (hc * (r2 + k.h2 * r3) + hs * (k.h2 * w2sq - r1))
-        # f = B_bar tau - V_bar z, with V_bar z = J^T n
-        f1 = (tR + tL) * k.ir * ic - (n1 + t * k.ih2 * n3)
-        f2 = k.b_r * (tR - tL) - (hs * n1 - hc * k.ih2 * n3 + n4)
-        # M_bar from the kinetic energy written in z (T = z^T M_bar z / 2)
+        # V_bar z = J^T n; M_bar from the kinetic energy written in z (T = z^T M_bar z / 2)
+        vz1 = n1 + t * k.ih2 * n3
+        vz2 = hs * n1 - hc * k.ih2 * n3 + n4
         m11 = k.mB + k.mA * ic * ic + k.g * t * t
         m12 = hs * k.mB_g
         m22 = k.mB * hs * hs + k.g * hc * hc + k.I1
-        idet = 1.0 / (m11 * m22 - m12 * m12)
-        return (m22 * f1 - m12 * f2) * idet, (m11 * f2 - m12 * f1) * idet
+        return m11, m12, m22, vz1, vz2, ic
+
+    def reduced_terms(self, q, z):
+        """(M_bar as a 2x2 array, V_bar z) at one state, from the closed form (the controllers' (19))."""
+        m11, m12, m22, vz1, vz2, _ = self._terms(q[3] - q[2], z[0], z[1], math, check=True)
+        return np.array([[m11, m12], [m12, m22]]), np.array([vz1, vz2])
+
+    def torque_for(self, q, f):
+        """tau with B_bar tau = f, i.e. B_bar^-1 f in closed form (B_bar of (9))."""
+        c = self._cos12(q[3] - q[2])
+        p = self.params
+        total = p.r * c * f[0]  # tau_R + tau_L
+        diff = p.r * f[1] / p.b  # tau_R - tau_L
+        return np.array([0.5 * (total + diff), 0.5 * (total - diff)])
 
     def kinetic_energy(self, q, z):
         """0.5 q_dot^T M q_dot, with q_dot = J z."""

@@ -205,3 +205,16 @@ def test_cases():
     assert true.m1 == pytest.approx(1.15 * nominal.m1)
     with pytest.raises(ValueError, match="unknown case"):
         case_params("windy")
+
+
+def test_reduced_terms_and_torque_inverse():
+    rng = np.random.default_rng(5)
+    for params in PARAM_SETS:
+        m = DMRModel(params)
+        for _ in range(20):
+            q, z = state(0.1, 0.2, rng.uniform(-3, 3), rng.uniform(-1.2, 1.2), *rng.normal(size=2))
+            M_bar, Vz = m.reduced_terms(q, z)
+            np.testing.assert_allclose(M_bar, m.M_bar(q), rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(Vz, m.V_bar(q, m.qdot(q, z)) @ z, rtol=1e-9, atol=1e-10)
+            f = rng.normal(size=2)
+            np.testing.assert_allclose(m.B_bar(q) @ m.torque_for(q, f), f, rtol=1e-12, atol=1e-12)

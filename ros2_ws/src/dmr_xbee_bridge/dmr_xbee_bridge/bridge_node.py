@@ -64,10 +64,17 @@ class XBeeBridge(Node):
         super().__init__("xbee_bridge")
         cfg = declare_params(self, PARAMS)
         self.cfg = cfg
-        self.motor = MotorMap(cfg["motor_gain"], cfg["motor_damping"], cfg["wheel_radius"], cfg["half_track"],
-                              cfg["voltage_limit"], cfg["back_emf_compensation"])
-        self.encoder = P.LinkEncoder(cfg["api_mode"], int(str(cfg["dest_address"]), 0),
-                                     want_status=cfg["request_status"] and cfg["api_mode"] != "transparent")
+        self.motor = MotorMap(
+            cfg["motor_gain"],
+            cfg["motor_damping"],
+            cfg["wheel_radius"],
+            cfg["half_track"],
+            cfg["voltage_limit"],
+            cfg["back_emf_compensation"],
+        )
+        self.encoder = P.LinkEncoder(
+            cfg["api_mode"], int(str(cfg["dest_address"]), 0), want_status=cfg["request_status"] and cfg["api_mode"] != "transparent"
+        )
         self.parser = P.FrameParser(cfg["api_mode"])
         self.period = 1.0 / cfg["rate_hz"]
         self.link = SerialLink(cfg["port"], cfg["baud"], cfg["write_timeout"], log=self._log_link)
@@ -188,8 +195,9 @@ class XBeeBridge(Node):
                     self.status_ok += 1
                 else:
                     self.status_failed += 1
-                    self.get_logger().warn(f"transmit status 0x{frame.delivery_status:02X} for frame {frame.frame_id}",
-                                           throttle_duration_sec=1.0)
+                    self.get_logger().warn(
+                        f"transmit status 0x{frame.delivery_status:02X} for frame {frame.frame_id}", throttle_duration_sec=1.0
+                    )
 
     def _log_link(self, level: str, text: str):
         # rclpy ties a severity to each call site, so one call per level
@@ -210,13 +218,26 @@ class XBeeBridge(Node):
         else:
             level, message = DiagnosticStatus.OK, "commanding the robot"
         stats = self.parser.stats
-        publish_diagnostics(self, self.diag_pub, diagnostic(
-            "xbee_bridge: link", message, level, hardware_id=self.cfg["port"],
-            frames_sent=self.frames_sent, zero_frames=self.zero_frames, tx_status_ok=self.status_ok,
-            tx_status_failures=self.status_failed, parse_errors=stats.errors(), reconnects=self.link.reconnects,
-            write_errors=self.link.write_errors, command_age=f"{age:.3f}", rejected_commands=self.rejected_commands,
-            clamped=self.clamped,
-        ))
+        publish_diagnostics(
+            self,
+            self.diag_pub,
+            diagnostic(
+                "xbee_bridge: link",
+                message,
+                level,
+                hardware_id=self.cfg["port"],
+                frames_sent=self.frames_sent,
+                zero_frames=self.zero_frames,
+                tx_status_ok=self.status_ok,
+                tx_status_failures=self.status_failed,
+                parse_errors=stats.errors(),
+                reconnects=self.link.reconnects,
+                write_errors=self.link.write_errors,
+                command_age=f"{age:.3f}",
+                rejected_commands=self.rejected_commands,
+                clamped=self.clamped,
+            ),
+        )
 
 
 def main(args=None) -> int:

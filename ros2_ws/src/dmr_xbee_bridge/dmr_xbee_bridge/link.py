@@ -12,8 +12,16 @@ import serial
 
 
 class SerialLink:
-    def __init__(self, path: str, baud: int = 57600, write_timeout: float = 0.05,
-                 backoff_initial: float = 0.25, backoff_max: float = 5.0, clock=time.monotonic, log=None):
+    def __init__(
+        self,
+        path: str,
+        baud: int = 57600,
+        write_timeout: float = 0.05,
+        backoff_initial: float = 0.25,
+        backoff_max: float = 5.0,
+        clock=time.monotonic,
+        log=None,
+    ):
         self.path = path
         self.baud = baud
         self.write_timeout = write_timeout

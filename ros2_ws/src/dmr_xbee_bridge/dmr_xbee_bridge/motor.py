@@ -42,12 +42,3 @@ class MotorMap:
         lim = self.voltage_limit
         clamped = abs(vr) > lim or abs(vl) > lim
         return max(-lim, min(lim, vr)), max(-lim, min(lim, vl)), clamped
-
-    def torque_limits(self, v1: float = 0.0, w1: float = 0.0):
-        """Largest |torque| each wheel can get at this speed: (right, left) as (min, max) pairs."""
-        out = []
-        for sign in (1.0, -1.0):
-            omega = (v1 + sign * self.half_track * w1) / self.wheel_radius
-            back = self.motor_damping * omega if self.back_emf_compensation else 0.0
-            out.append((-self.motor_gain * self.voltage_limit - back, self.motor_gain * self.voltage_limit - back))
-        return tuple(out)

@@ -99,8 +99,7 @@ class SerialPort:
 class RobotEmulator:
     """Robot side of the link. Call `poll()` in a loop, or `start()` a background thread."""
 
-    def __init__(self, port, api_mode: str = "2", address64: int = 0x0013A200400A0127, watchdog: float = 0.5,
-                 on_event=None):
+    def __init__(self, port, api_mode: str = "2", address64: int = 0x0013A200400A0127, watchdog: float = 0.5, on_event=None):
         self.port = port
         self.api_mode = api_mode
         self.address64 = address64
@@ -148,8 +147,7 @@ class RobotEmulator:
             self._voltage = voltage
             self._last_valid = now
         self.commands += 1
-        self._emit({"t": now, "seq": command.sequence, "enabled": command.enabled,
-                    "u_right": voltage[0], "u_left": voltage[1]})
+        self._emit({"t": now, "seq": command.sequence, "enabled": command.enabled, "u_right": voltage[0], "u_left": voltage[1]})
 
     def _check_watchdog(self):
         now = time.monotonic()
@@ -182,8 +180,7 @@ class RobotEmulator:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="dmr_robot_emulator", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="dmr_robot_emulator", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--port", help="serial device to read commands from")
     where.add_argument("--create-pty", metavar="LINK", help="create a pty and link its slave side to LINK")

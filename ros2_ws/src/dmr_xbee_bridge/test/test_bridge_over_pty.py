@@ -58,8 +58,9 @@ def link(tmp_path, spawn, wait_for):
     path, log = tmp_path / "robot", tmp_path / "robot.jsonl"
     emulator = spawn("dmr_xbee_bridge.robot_emulator", "--create-pty", path, "--log", log)
     assert wait_for(path.exists, 10), emulator.output()
-    bridge = spawn("dmr_xbee_bridge.bridge_node", "--ros-args", "-p", f"port:={path}", "-p", f"rate_hz:={RATE_HZ}",
-                   "-p", f"command_timeout:={TIMEOUT}")
+    bridge = spawn(
+        "dmr_xbee_bridge.bridge_node", "--ros-args", "-p", f"port:={path}", "-p", f"rate_hz:={RATE_HZ}", "-p", f"command_timeout:={TIMEOUT}"
+    )
     assert wait_for(lambda: len(commands(log)) >= 3, 15), bridge.output()
     return {"path": path, "log": log, "emulator": emulator, "bridge": bridge}
 

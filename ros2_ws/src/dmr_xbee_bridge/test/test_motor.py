@@ -23,8 +23,6 @@ def test_without_back_emf_and_clamping():
     assert motor.voltages(0.016, -0.008, v1=1.0)[:2] == pytest.approx((1.0, -0.5))
     vr, vl, clamped = motor.voltages(1.0, -1.0)
     assert (vr, vl, clamped) == (5.0, -5.0, True)
-    (r_lo, r_hi), _ = MotorMap().torque_limits(v1=0.5)
-    assert r_hi < 0.08 and r_lo < -0.08  # moving forward, back-EMF eats into the forward torque
 
 
 def test_validation_names_the_parameter():

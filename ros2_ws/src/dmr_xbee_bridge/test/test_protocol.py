@@ -59,12 +59,13 @@ def test_digi_parses_what_we_write(mode):
 @pytest.mark.parametrize("escaped", [False, True])
 def test_we_parse_what_digi_writes(escaped):
     payload = P.Command(7, True, -0.5, 5.0).encode()
-    tx = TransmitPacket(9, XBee64BitAddress.from_hex_string("0013A200400A0127"), XBee16BitAddress.from_hex_string("FFFE"),
-                        0, 0, rf_data=payload)
-    status = TransmitStatusPacket(9, XBee16BitAddress.from_hex_string("FFFE"), 0, TransmitStatus.SUCCESS,
-                                  DiscoveryStatus.NO_DISCOVERY_OVERHEAD)
-    rx = ReceivePacket(XBee64BitAddress.from_hex_string("0013A20040522BAA"), XBee16BitAddress.from_hex_string("7D84"), 1,
-                       rf_data=payload)
+    tx = TransmitPacket(
+        9, XBee64BitAddress.from_hex_string("0013A200400A0127"), XBee16BitAddress.from_hex_string("FFFE"), 0, 0, rf_data=payload
+    )
+    status = TransmitStatusPacket(
+        9, XBee16BitAddress.from_hex_string("FFFE"), 0, TransmitStatus.SUCCESS, DiscoveryStatus.NO_DISCOVERY_OVERHEAD
+    )
+    rx = ReceivePacket(XBee64BitAddress.from_hex_string("0013A20040522BAA"), XBee16BitAddress.from_hex_string("7D84"), 1, rf_data=payload)
     parser = P.FrameParser("2" if escaped else "1")
     frames = parser.feed(tx.output(escaped=escaped) + status.output(escaped=escaped) + rx.output(escaped=escaped))
     assert [f.frame_type for f in frames] == [P.TX_REQUEST, P.TX_STATUS, P.RX_PACKET]
@@ -78,8 +79,11 @@ def test_payload_layout():
     payload = P.Command(200, True, 2.5, -1.0).encode()
     assert payload == bytes([1, 200, 1]) + struct.pack("<hh", 2500, -1000)
     assert P.Command(300, False, 9.0, -9.0).encode() == bytes([1, 44, 0]) + struct.pack("<hh", 5000, -5000)
-    for bad, reason in [(payload[:6], "7 bytes"), (bytes([2]) + payload[1:], "version"),
-                        (payload[:3] + struct.pack("<hh", 6000, 0), "out of range")]:
+    for bad, reason in [
+        (payload[:6], "7 bytes"),
+        (bytes([2]) + payload[1:], "version"),
+        (payload[:3] + struct.pack("<hh", 6000, 0), "out of range"),
+    ]:
         with pytest.raises(ValueError, match=reason):
             P.Command.decode(bad)
 
@@ -136,7 +140,7 @@ def test_any_payload_survives_chunking_and_garbage(mode, payloads, garbage, cuts
     frames, pos, i = [], 0, 0
     while pos < len(stream):
         step = cuts[i % len(cuts)]
-        frames += parser.feed(bytes(stream[pos:pos + step]))
+        frames += parser.feed(bytes(stream[pos : pos + step]))
         pos, i = pos + step, i + 1
     assert [f.rf_data for f in frames] == payloads
 

@@ -1,0 +1,198 @@
+"""The whole loop without ROS: plant + mocap + velocity source + controller + motor map at 10 Hz.
+
+`simulate(scenario)` is deterministic for a seed. Each control period T:
+
+1. the mocap measures both poses (true pose + Gaussian noise) and the leader's velocity
+   (true v1, w1 + the paper's noise delta_k);
+2. the velocity source gives (v1, w1): `ideal` (truth), `measured` (the noisy measurement), or
+   `particle_filter`;
+3. the controller computes wheel torques from the measured poses, that velocity and the
+   reference sample, with the nominal model;
+4. the torques become voltages by the inverse motor model (back-EMF from the same velocity),
+   clamped to +-5 V, and are held for T while the true plant integrates (zero-order hold).
+
+Metrics (tracking errors are of the *true* leader pose against the reference):
+
+* e_rms {x, y, theta}: RMS over the whole run; e_rms_steady: after `transient` seconds.
+* e_ss {x, y, theta}: "percentage maximum tracking error during steady state" (Tables III-IV),
+  defined here as 100 * max over t >= transient of |e| divided by a scale: for x and y the
+  diagonal of the bounding box of the desired leader path, for theta pi rad. The paper does not
+  state its denominator.
+* voltage_std {right, left}: standard deviation of each wheel's voltage (control effort).
+* saturation_fraction: share of periods in which a wheel voltage hit the limit.
+* estimation_rmse / measurement_rmse {v, w}: the velocity source's and the raw measurement's
+  RMSE against the true v1, w1 after the transient (when the source is not `ideal`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dmr_controller import make_controller
+from dmr_controller.base import Observation, wrap
+from dmr_controller.trajectory import make_trajectory
+from dmr_dynamics.model import DMRModel
+from dmr_dynamics.plant import Plant
+from dmr_xbee_bridge.motor import MotorMap
+
+from .scenario import Scenario
+
+PLANT_SUBSTEP = 0.005  # s; RK4 (tests show 1e-6 m agreement with 1 ms over a scenario)
+
+
+@dataclass
+class SimResult:
+    scenario: Scenario
+    series: dict  # name -> np.ndarray, one row per control period
+    metrics: dict
+
+    def to_json(self) -> dict:
+        return {
+            "scenario": self.scenario.name,
+            "controller": self.scenario.controller,
+            "estimator": self.scenario.estimator,
+            "case": self.scenario.case,
+            "seed": self.scenario.seed,
+            **self.metrics,
+        }
+
+
+class MeasuredVelocity:
+    """Velocity source `measured`: the noisy measurement as it is."""
+
+    def update(self, t, obs, measured, applied_voltage):
+        return measured
+
+
+def make_velocity_source(scenario: Scenario, nominal, rng):
+    if scenario.estimator in ("measured", "ideal"):
+        return MeasuredVelocity()
+    raise NotImplementedError("estimator 'particle_filter' is not built yet (dmr_estimator issue); use estimator: measured or ideal")
+
+
+def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimResult:
+    true_params, nominal = scenario.params()
+    traj = make_trajectory(scenario.trajectory, scenario.duration, nominal.h1, nominal.h2)
+    traj.check_plan()
+    rng = np.random.default_rng(scenario.seed)
+    model = DMRModel(nominal)
+    controller = make_controller(scenario.controller, model, traj.origin, scenario.controller_params)
+    motor = MotorMap(nominal.motor_gain, nominal.motor_damping, nominal.r, nominal.b, nominal.voltage_limit)
+
+    ref0 = traj.sample(0.0)
+    off = scenario.initial_offset
+    x1, y1, th1 = ref0.x + off.x, ref0.y + off.y, ref0.th1 + off.theta
+    th2 = ref0.th2 + off.theta
+    q0 = (
+        x1 - true_params.h2 * math.cos(th2) - true_params.h1 * math.cos(th1),
+        y1 - true_params.h2 * math.sin(th2) - true_params.h1 * math.sin(th1),
+        th2,
+        th1,
+    )
+    plant = Plant(true_params, scenario.effects(), q0=q0, z0=(0.0, 0.0), substep=plant_substep)
+    source = make_velocity_source(scenario, nominal, rng)
+    noise = scenario.noise
+    T = 1.0 / scenario.rate_hz
+    n = int(round(scenario.duration * scenario.rate_hz))
+    rec = {
+        k: np.zeros(n)
+        for k in (
+            "t",
+            "x",
+            "y",
+            "th1",
+            "th2",
+            "x2",
+            "y2",
+            "v1",
+            "w1",
+            "x_d",
+            "y_d",
+            "th1_d",
+            "th2_d",
+            "v_meas",
+            "w_meas",
+            "v_est",
+            "w_est",
+            "tau_r",
+            "tau_l",
+            "u_r",
+            "u_l",
+        )
+    }
+    rec["saturated"] = np.zeros(n, dtype=bool)
+    voltage = (0.0, 0.0)
+    for k in range(n):
+        t = k * T
+        q, z = plant.q, plant.z
+        x1, y1, th1 = plant.model.leader_pose(q)
+        v1, w1 = plant.model.leader_velocity(q, z)
+        pose_noise = rng.normal(size=6) * np.tile([noise.position, noise.position, noise.heading], 2)
+        obs = Observation(
+            leader=(x1 + pose_noise[0], y1 + pose_noise[1], wrap(th1 + pose_noise[2])),
+            follower=(q[0] + pose_noise[3], q[1] + pose_noise[4], wrap(q[2] + pose_noise[5])),
+        )
+        measured = (v1 + noise.velocity * rng.normal(), w1 + noise.yaw_rate * rng.normal())
+        velocity = (v1, w1) if scenario.estimator == "ideal" else source.update(t, obs, measured, voltage)
+        ref = traj.sample(t)
+        tau, _ = controller.step(obs, velocity, ref, T)
+        vr, vl, clamped = motor.voltages(tau[0], tau[1], velocity[0], velocity[1])
+        voltage = (vr, vl)
+        for key, value in (
+            ("t", t),
+            ("x", x1),
+            ("y", y1),
+            ("th1", th1),
+            ("th2", q[2]),
+            ("x2", q[0]),
+            ("y2", q[1]),
+            ("v1", v1),
+            ("w1", w1),
+            ("x_d", ref.x),
+            ("y_d", ref.y),
+            ("th1_d", ref.th1),
+            ("th2_d", ref.th2),
+            ("v_meas", measured[0]),
+            ("w_meas", measured[1]),
+            ("v_est", velocity[0]),
+            ("w_est", velocity[1]),
+            ("tau_r", tau[0]),
+            ("tau_l", tau[1]),
+            ("u_r", vr),
+            ("u_l", vl),
+        ):
+            rec[key][k] = value
+        rec["saturated"][k] = clamped
+        plant.step(T, voltage)
+    return SimResult(scenario, rec, compute_metrics(rec, scenario.transient, scenario.estimator))
+
+
+def _rms(a) -> float:
+    return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
+
+
+def compute_metrics(rec: dict, transient: float, estimator: str = "measured") -> dict:
+    """The paper's metrics from recorded series (also used by the bag reports)."""
+    ex, ey = rec["x"] - rec["x_d"], rec["y"] - rec["y_d"]
+    eth = (rec["th1"] - rec["th1_d"] + np.pi) % (2 * np.pi) - np.pi
+    steady = rec["t"] >= transient
+    scale = math.hypot(np.ptp(rec["x_d"]), np.ptp(rec["y_d"])) or 1.0
+    metrics = {
+        "e_rms": {"x": _rms(ex), "y": _rms(ey), "theta": _rms(eth)},
+        "e_rms_steady": {"x": _rms(ex[steady]), "y": _rms(ey[steady]), "theta": _rms(eth[steady])},
+        "e_ss": {
+            "x": float(100 * np.max(np.abs(ex[steady]), initial=0.0) / scale),
+            "y": float(100 * np.max(np.abs(ey[steady]), initial=0.0) / scale),
+            "theta": float(100 * np.max(np.abs(eth[steady]), initial=0.0) / math.pi),
+        },
+        "voltage_std": {"right": float(np.std(rec["u_r"])), "left": float(np.std(rec["u_l"]))},
+        "saturation_fraction": float(np.mean(rec["saturated"])) if len(rec["saturated"]) else 0.0,
+    }
+    metrics["e_ss"]["mean"] = float(np.mean(list(metrics["e_ss"].values())))
+    if estimator != "ideal" and "v_est" in rec:
+        metrics["estimation_rmse"] = {"v": _rms((rec["v_est"] - rec["v1"])[steady]), "w": _rms((rec["w_est"] - rec["w1"])[steady])}
+        metrics["measurement_rmse"] = {"v": _rms((rec["v_meas"] - rec["v1"])[steady]), "w": _rms((rec["w_meas"] - rec["w1"])[steady])}
+    return metrics

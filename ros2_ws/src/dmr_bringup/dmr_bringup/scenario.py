@@ -1,0 +1,187 @@
+"""Scenario files: one YAML mapping describes a run. Unknown keys and bad values are errors that
+name the key.
+
+```yaml
+name: trial1_sinusoid
+trajectory: {type: sinusoid, speed: 0.15, amplitude: 0.3, frequency: 0.05, polar_origin: [-2.0, 0.0]}
+case: measurement_noise        # nominal | measurement_noise | unmodeled_dynamics | parametric_uncertainty
+controller: robust             # robust | smc | paper | paper_smc | pid | pd | lyapunov
+controller_params: {}          # overrides of the controller's config fields
+estimator: measured            # particle_filter | measured | ideal
+duration: 60.0                 # s
+seed: 1
+rate_hz: 10.0                  # control and link rate
+transient: 10.0                # s excluded from the steady-state metrics
+noise: {position: 0.001, heading: 0.005, velocity: 0.1, yaw_rate: 0.3}
+initial_offset: {x: -0.05, y: 0.05, theta: 0.1}
+plant: {m1: 0.8, coulomb_friction: 0.004, actuation_delay: 0.05}   # the true robot, over the case
+```
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import yaml
+
+from dmr_dynamics.model import CASES, DMRParams, case_params
+from dmr_dynamics.plant import PlantEffects
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+ESTIMATORS = ("particle_filter", "measured", "ideal")
+
+# Pose noise of each case (std): the paper adds 0.4 (read: cm, NOTES.md) on x1, y1 and 0.05 rad on
+# th1 for the measurement-noise trials; elsewhere the mocap's own ~1 mm / 0.005 rad.
+CASE_POSE_NOISE = {
+    "nominal": (0.0, 0.0),
+    "measurement_noise": (0.004, 0.05),
+    "unmodeled_dynamics": (0.001, 0.005),
+    "parametric_uncertainty": (0.001, 0.005),
+}
+PAPER_VELOCITY_NOISE = (0.1, 0.3)  # m/s on v1, rad/s on w1 (Section V-A)
+
+
+@dataclass(frozen=True)
+class Noise:
+    position: float = 0.0  # m, std on each mocap x, y
+    heading: float = 0.0  # rad, std on each mocap heading
+    velocity: float = 0.1  # m/s, std on the measured v1
+    yaw_rate: float = 0.3  # rad/s, std on the measured w1
+
+
+@dataclass(frozen=True)
+class Offset:
+    x: float = 0.0
+    y: float = 0.0
+    theta: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    trajectory: dict
+    case: str = "measurement_noise"
+    controller: str = "robust"
+    controller_params: dict = field(default_factory=dict)
+    estimator: str = "measured"
+    duration: float = 60.0
+    seed: int = 0
+    rate_hz: float = 10.0
+    transient: float = 10.0
+    noise: Noise = field(default_factory=Noise)
+    initial_offset: Offset = field(default_factory=Offset)
+    plant: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ derived
+    def params(self) -> tuple[DMRParams, DMRParams]:
+        """(true plant parameters, nominal model parameters)."""
+        true, nominal = case_params(self.case)
+        fields_of_params = {f.name for f in fields(DMRParams)}
+        overrides = {k: v for k, v in self.plant.items() if k in fields_of_params}
+        return (true.with_(**overrides) if overrides else true), nominal
+
+    def effects(self) -> PlantEffects:
+        fields_of_params = {f.name for f in fields(DMRParams)}
+        return PlantEffects.from_dict({k: v for k, v in self.plant.items() if k not in fields_of_params})
+
+    def with_(self, **changes) -> Scenario:
+        data = {f.name: getattr(self, f.name) for f in fields(self)}
+        data.update(changes)
+        return Scenario(**data)
+
+
+def _number(key, value, positive=False, integer=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"scenario key '{key}' must be a finite number, got {value!r}")
+    if integer and int(value) != value:
+        raise ValueError(f"scenario key '{key}' must be an integer, got {value!r}")
+    if positive and value <= 0:
+        raise ValueError(f"scenario key '{key}' must be > 0, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _sub(cls, key, values):
+    if values is None:
+        return cls()
+    if not isinstance(values, dict):
+        raise ValueError(f"scenario key '{key}' must be a mapping, got {values!r}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"unknown key(s) in '{key}': {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    out = {}
+    for k, v in values.items():
+        out[k] = _number(f"{key}.{k}", v)
+        if key == "noise" and out[k] < 0:
+            raise ValueError(f"scenario key '{key}.{k}' must be >= 0, got {v!r}")
+    return cls(**out)
+
+
+def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
+    """Validate a scenario mapping and fill in the case defaults."""
+    if not isinstance(data, dict):
+        raise ValueError(f"a scenario must be a YAML mapping, got {type(data).__name__}")
+    known = {f.name for f in fields(Scenario)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"unknown scenario key(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    if "trajectory" not in data or not isinstance(data["trajectory"], dict):
+        raise ValueError("scenario key 'trajectory' is required and must be a mapping with a 'type'")
+    case = data.get("case", "measurement_noise")
+    if case not in CASES:
+        raise ValueError(f"scenario key 'case' must be one of {', '.join(CASES)}, got {case!r}")
+    estimator = data.get("estimator", "measured")
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"scenario key 'estimator' must be one of {', '.join(ESTIMATORS)}, got {estimator!r}")
+    pos, head = CASE_POSE_NOISE[case]
+    vel = (0.0, 0.0) if case == "nominal" else PAPER_VELOCITY_NOISE
+    noise_defaults = {"position": pos, "heading": head, "velocity": vel[0], "yaw_rate": vel[1]}
+    noise = _sub(Noise, "noise", {**noise_defaults, **(data.get("noise") or {})})
+    for key in ("controller_params", "plant"):
+        if not isinstance(data.get(key, {}) or {}, dict):
+            raise ValueError(f"scenario key '{key}' must be a mapping")
+    scenario = Scenario(
+        name=str(data.get("name", name)),
+        trajectory=dict(data["trajectory"]),
+        case=case,
+        controller=str(data.get("controller", "robust")),
+        controller_params=dict(data.get("controller_params") or {}),
+        estimator=estimator,
+        duration=_number("duration", data.get("duration", 60.0), positive=True),
+        seed=_number("seed", data.get("seed", 0), integer=True),
+        rate_hz=_number("rate_hz", data.get("rate_hz", 10.0), positive=True),
+        transient=_number("transient", data.get("transient", 10.0)),
+        noise=noise,
+        initial_offset=_sub(Offset, "initial_offset", data.get("initial_offset")),
+        plant=dict(data.get("plant") or {}),
+    )
+    try:
+        scenario.params()
+        scenario.effects()
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"scenario key 'plant': {exc}") from exc
+    return scenario
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A shipped scenario by name (dmr_bringup/scenarios/NAME.yaml) or a YAML file."""
+    path = Path(name_or_path)
+    if not path.suffix and not path.exists():
+        path = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if not path.is_file():
+        shipped = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
+        raise FileNotFoundError(f"no scenario {name_or_path!r}; shipped: {shipped}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML: {exc}") from exc
+    try:
+        return parse_scenario(data, name=path.stem)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+def shipped_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))

@@ -1,0 +1,164 @@
+"""The closed loop without ROS: the claims of the paper, and where simulation disagrees."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dmr_bringup.closed_loop import simulate
+from dmr_bringup.scenario import Noise, load_scenario, parse_scenario, shipped_scenarios
+from dmr_dynamics.model import JackknifeError
+
+TRIALS = ["trial1_sinusoid", "trial2_lane_change", "trial3_waypoints"]
+# friction, a motor deadband, actuation delay and a heavier follower: what real robots add
+REAL_ROBOT = {"coulomb_friction": 0.006, "motor_deadband": 0.5, "actuation_delay": 0.05, "m2": 0.8}
+
+
+def position_error(result):
+    e = result.metrics["e_rms_steady"]
+    return e["x"] + e["y"]
+
+
+def run(name, **changes):
+    return simulate(load_scenario(name).with_(**changes))
+
+
+def test_three_trials_are_shipped():
+    assert set(TRIALS) <= set(shipped_scenarios())
+
+
+@pytest.mark.parametrize("controller", ["robust", "smc"])
+@pytest.mark.parametrize("name", TRIALS)
+def test_converges_on_the_nominal_model(name, controller):
+    result = run(name, controller=controller, case="nominal", estimator="ideal", noise=Noise(0, 0, 0, 0))
+    steady = result.metrics["e_rms_steady"]
+    assert steady["x"] < 0.01 and steady["y"] < 0.01, steady
+    assert steady["theta"] < 0.02
+    # it did start off the reference
+    ex0 = abs(result.series["x"][0] - result.series["x_d"][0]) + abs(result.series["y"][0] - result.series["y_d"][0])
+    assert ex0 > 0.05
+
+
+@pytest.mark.parametrize("name", TRIALS)
+def test_robust_at_least_as_good_as_smc_under_the_papers_uncertainties(name):
+    for case in ("unmodeled_dynamics", "parametric_uncertainty"):
+        robust = run(name, controller="robust", case=case, estimator="ideal")
+        smc = run(name, controller="smc", case=case, estimator="ideal")
+        assert position_error(robust) <= 1.05 * position_error(smc) + 5e-4, (case, robust.metrics, smc.metrics)
+
+
+@pytest.mark.parametrize("name", TRIALS)
+def test_robust_clearly_better_on_a_robot_unlike_its_model(name):
+    errors = {c: position_error(run(name, controller=c, plant=REAL_ROBOT)) for c in ("robust", "smc", "pid", "pd", "lyapunov")}
+    assert errors["robust"] < 0.5 * errors["smc"], errors
+    assert errors["robust"] < min(errors[c] for c in ("pid", "pd", "lyapunov")), errors
+
+
+@pytest.mark.parametrize("name", TRIALS)
+def test_robust_beats_the_baselines_in_the_papers_setting(name):
+    errors = {c: position_error(run(name, controller=c)) for c in ("robust", "pid", "pd", "lyapunov")}
+    assert errors["robust"] < min(errors[c] for c in ("pid", "pd", "lyapunov")), errors
+
+
+def test_table_ii_gains_are_unstable_at_10_hz():
+    """lambda = 400 at T = 0.1 s (lambda T = 40): the sampled SMC drives the robots into jack-knife.
+    At 100 Hz the same SMC tracks along the path but chatters between the voltage limits."""
+    quiet = {"case": "nominal", "estimator": "ideal", "noise": Noise(0, 0, 0, 0)}
+    for preset in ("paper", "paper_smc"):
+        with pytest.raises(JackknifeError):
+            run("trial1_sinusoid", controller=preset, **quiet)
+    fast = run("trial1_sinusoid", controller="paper_smc", rate_hz=100.0, **quiet)
+    assert fast.metrics["e_rms_steady"]["x"] < 0.02
+    assert fast.metrics["voltage_std"]["right"] > 3.0  # chattering
+    # printed (38) diverges even at 100 Hz: it cancels the SMC's own action
+    assert run("trial1_sinusoid", controller="paper", rate_hz=100.0, **quiet).metrics["e_rms"]["x"] > 0.5
+
+
+def test_printed_coupling_never_corrects_a_lateral_offset():
+    base = {
+        "trajectory": {"type": "line", "speed": 0.15, "polar_origin": [-2.0, 0.0]},
+        "case": "nominal",
+        "estimator": "ideal",
+        "duration": 40.0,
+        "initial_offset": {"y": 0.03},
+        "controller": "smc",
+    }
+    signed = simulate(parse_scenario(base))
+    printed = simulate(parse_scenario({**base, "controller_params": {"coupling": "paper"}}))
+    late = signed.series["t"] > 30
+    assert np.abs(signed.series["y"][late]).max() < 0.003
+    assert np.abs(printed.series["y"][late]).min() > 0.02
+
+
+def test_deterministic_for_a_seed():
+    a, b = run("trial1_sinusoid", duration=10.0), run("trial1_sinusoid", duration=10.0)
+    c = run("trial1_sinusoid", duration=10.0, seed=99)
+    for key in ("x", "y", "u_r", "v_meas"):
+        assert np.array_equal(a.series[key], b.series[key])
+    assert not np.array_equal(a.series["v_meas"], c.series["v_meas"])
+
+
+def test_plant_substep_is_converged():
+    coarse = simulate(load_scenario("trial2_lane_change").with_(duration=20.0))
+    fine = simulate(load_scenario("trial2_lane_change").with_(duration=20.0), plant_substep=0.001)
+    assert np.abs(coarse.series["x"] - fine.series["x"]).max() < 1e-4
+    assert np.abs(coarse.series["y"] - fine.series["y"]).max() < 1e-4
+
+
+def test_metrics_and_measurement_rmse():
+    m = run("trial1_sinusoid", duration=20.0).metrics
+    assert set(m["e_rms"]) == {"x", "y", "theta"} and set(m["voltage_std"]) == {"right", "left"}
+    assert 0.07 < m["measurement_rmse"]["v"] < 0.13 and 0.2 < m["measurement_rmse"]["w"] < 0.4
+    assert m["estimation_rmse"] == m["measurement_rmse"]  # estimator: measured uses the raw measurement
+    assert 0 <= m["saturation_fraction"] <= 1
+
+
+@pytest.mark.parametrize(
+    "change,message",
+    [
+        ({"durationn": 3}, "durationn"),
+        ({"case": "windy"}, "case"),
+        ({"plant": {"frictoin": 1}}, "frictoin"),
+        ({"noise": {"velocity": -1}}, "noise.velocity"),
+        ({"initial_offset": {"z": 1}}, "initial_offset"),
+        ({"duration": "long"}, "duration"),
+        ({"estimator": "kalman"}, "estimator"),
+        ({"plant": {"m1": -1}}, "m1"),
+    ],
+)
+def test_bad_scenarios_name_the_key(change, message):
+    data = {"trajectory": {"type": "line"}, **change}
+    with pytest.raises(ValueError, match=message):
+        parse_scenario(data)
+
+
+def test_simulate_cli_writes_json(tmp_path):
+    out = tmp_path / "m.json"
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dmr_bringup.cli",
+            "simulate",
+            "trial2_lane_change",
+            "--controller",
+            "smc",
+            "--seed",
+            "5",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    data = json.loads(out.read_text())
+    assert data["controller"] == "smc" and data["seed"] == 5
+    for key in ("e_rms", "e_ss", "voltage_std", "saturation_fraction", "measurement_rmse", "estimation_rmse"):
+        assert key in data
+    assert "e_rms" in result.stdout
+    bad = subprocess.run([sys.executable, "-m", "dmr_bringup.cli", "simulate", "nope"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "trial1_sinusoid" in bad.stderr

@@ -1,0 +1,68 @@
+"""Reference trajectories: derivatives agree with finite differences, (3) holds, plans are checked."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dmr_controller.trajectory import Arc, LaneChange, Lemniscate, Line, PlanError, Sinusoid, Waypoints, make_trajectory
+
+ORIGIN = (-2.0, 0.0)
+FAMILIES = [
+    Line(20, speed=0.2, heading=0.3, polar_origin=ORIGIN),
+    Arc(20, radius=2.0, speed=0.2, center=(0.0, 2.0), polar_origin=(0.0, -3.0)),
+    Sinusoid(40, polar_origin=ORIGIN),
+    Lemniscate(60, polar_origin=(-3.0, 0.0)),
+    LaneChange(30, polar_origin=ORIGIN),
+    Waypoints(30, [[0, 0, 0], [10, 1.5, 0.5], [20, 3, 0.2], [30, 4.5, 0.8]], polar_origin=ORIGIN),
+]
+
+
+@pytest.mark.parametrize("traj", FAMILIES, ids=lambda t: type(t).__name__)
+def test_derivatives_match_finite_differences(traj):
+    h = 1e-4
+    for t in np.linspace(1.0, traj.duration - 1.0, 7):
+        a, b, m = traj.sample(t - h), traj.sample(t + h), traj.sample(t)
+        assert m.v1 == pytest.approx(math.hypot(b.x - a.x, b.y - a.y) / (2 * h), rel=1e-5)
+        assert m.w1 == pytest.approx(math.remainder(b.th1 - a.th1, 2 * math.pi) / (2 * h), abs=1e-6)
+        assert m.v1_dot == pytest.approx((b.v1 - a.v1) / (2 * h), abs=1e-6)
+        assert m.w1_dot == pytest.approx((b.w1 - a.w1) / (2 * h), abs=1e-5)
+        assert m.rho_dot == pytest.approx((b.rho - a.rho) / (2 * h), abs=1e-6)
+        assert m.rho_ddot == pytest.approx((b.rho_dot - a.rho_dot) / (2 * h), abs=1e-5)
+        assert m.phi_dot == pytest.approx((b.phi - a.phi) / (2 * h), abs=1e-6)
+        assert m.phi_ddot == pytest.approx((b.phi_dot - a.phi_dot) / (2 * h), abs=1e-5)
+        # the follower heading integrates the hitch kinematics (3)
+        assert m.w2 == pytest.approx(math.remainder(b.th2 - a.th2, 2 * math.pi) / (2 * h), abs=1e-5)
+        assert m.z_dot[0] == pytest.approx((b.z[0] - a.z[0]) / (2 * h), abs=1e-5)
+        assert m.z[0] == pytest.approx(m.v1 * math.cos(m.th1 - m.th2))
+
+
+def test_shipped_kinds_pass_and_report_margins():
+    report = FAMILIES[2].check_plan()
+    assert report["max_hitch_angle"] < 0.5 and report["min_radial_cos"] > 0.5
+
+
+@pytest.mark.parametrize(
+    "traj,message",
+    [
+        (Lemniscate(60, polar_origin=(-3.0, 0.0)), "Assumption 2 violated at t = .* |cos\\(phi1 - th1\\)|"),
+        (Arc(20, polar_origin=(0.0, 1.0)), "Assumption 2 violated at t = 0.00 s"),
+        (Line(20, speed=0.2, polar_origin=(2.0, 0.0)), "passes 0.00. m from the polar origin"),
+        (Line(20, speed=0.0), "forward-motion assumption violated"),
+        (Sinusoid(20, speed=0.05, amplitude=0.5, frequency=0.2, polar_origin=(-2.0, 0.0)), "Assumption 1 \\(no jack-knife\\)"),
+    ],
+)
+def test_violating_plans_are_refused(traj, message):
+    with pytest.raises(PlanError, match=message):
+        traj.check_plan()
+
+
+def test_make_trajectory_validates_keys():
+    traj = make_trajectory({"type": "line", "speed": 0.3, "polar_origin": [-1, -1]}, 10, 0.05, 0.05)
+    assert traj.sample(1.0).v1 == pytest.approx(0.3) and traj.origin == (-1.0, -1.0)
+    with pytest.raises(ValueError, match="amplitud"):
+        make_trajectory({"type": "sinusoid", "amplitud": 0.3}, 10, 0.05, 0.05)
+    with pytest.raises(ValueError, match="trajectory.type"):
+        make_trajectory({"type": "spiral"}, 10, 0.05, 0.05)
+    with pytest.raises(ValueError, match="strictly increasing"):
+        make_trajectory({"type": "waypoints", "points": [[0, 0, 0], [0, 1, 0], [10, 2, 0]]}, 10, 0.05, 0.05)
