@@ -10,6 +10,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[4]
 BENCHMARKS = {
     "dynamics": REPO / "ros2_ws/src/dmr_dynamics/benchmarks/bench_dynamics.py",
+    "controller": REPO / "ros2_ws/src/dmr_controller/benchmarks/bench_controller.py",
 }
 
 

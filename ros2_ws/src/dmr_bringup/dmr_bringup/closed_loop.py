@@ -40,7 +40,7 @@ from dmr_xbee_bridge.motor import MotorMap
 
 from .scenario import Scenario
 
-PLANT_SUBSTEP = 0.005  # s; RK4 (tests show 1e-6 m agreement with 1 ms over a scenario)
+PLANT_SUBSTEP = 0.01  # s; RK4: within 1e-5 m of a 1 ms sub-step over a scenario, Coulomb friction included (test)
 
 
 @dataclass

@@ -222,32 +222,34 @@ class SlidingModeController(Controller):
     def _robust(self, st, s, u, ref, dt):
         cfg, mem = self.config, self._mem
         M_bar, _ = self.model.reduced_terms(st.q, st.z)
-        M_inv = np.linalg.inv(M_bar)
+        (m11, m12), (_, m22) = M_bar
+        det = m11 * m22 - m12 * m12
+        M_inv = np.array([[m22, -m12], [-m12, m11]]) / det  # symmetric
         B_bar = self.model.B_bar(st.q)
-        L = np.diag(cfg.L)
+        L = np.asarray(cfg.L)
         phi = self._regressors(st, ref)
         rho_hat = float(mem.beta @ phi)
         if cfg.robust == "paper":
             eps = st.z - np.asarray(ref.z)  # grad V2 = eps (45)
-            n_eps = float(np.linalg.norm(eps))
-            gain = n_eps * float(np.linalg.norm(L @ M_inv, 2))
-            a = B_bar.T @ M_inv.T @ L @ eps
+            n_eps = math.hypot(eps[0], eps[1])
+            gain = n_eps * float(np.linalg.norm(L[:, None] * M_inv, 2))
+            a = B_bar.T @ (M_inv @ (L * eps))
             na2 = float(a @ a)
             delta = np.zeros(2)
             if n_eps > 0 and na2 > 0:
-                nu = -float(eps @ L @ u) - gain * rho_hat
+                nu = -float((L * eps) @ u) - gain * rho_hat
                 delta = a * nu / na2  # (38)
             rate = np.asarray(cfg.k) * gain * phi  # (39)-(42), as derivatives
         else:
-            D = np.diag([st.ca / st.c12, 1.0])
-            w = M_inv.T @ D @ L @ s
+            DLs = np.array([st.ca / st.c12, 1.0]) * L * s
+            w = M_inv @ DLs
             a = B_bar.T @ w
-            nw, na = float(np.linalg.norm(w)), float(np.linalg.norm(a))
+            nw, na = math.hypot(w[0], w[1]), math.hypot(a[0], a[1])
             delta = np.zeros(2)
-            ns = float(np.linalg.norm(s))
+            ns = math.hypot(s[0], s[1])
             if na > 0:
                 # Inside the layer the term is a linear gain of about |M0^-1| rho_hat / layer on s;
-                # the layer widens so that gain times the period stays <= 1/2 (stable at 10 Hz).
+                # the layer widens so that gain times the period stays small (stable at 10 Hz).
                 layer = max(cfg.robust_boundary_layer, LAYER_FACTOR * float(np.linalg.norm(M_inv)) * rho_hat * dt)
                 scale = min(1.0, ns / layer) if layer > 0 else 1.0
                 delta = -(a / na) * (nw / na) * rho_hat * scale
@@ -255,7 +257,7 @@ class SlidingModeController(Controller):
             rate = np.asarray(cfg.k) * (nw * phi if adapt else 0.0) - cfg.leakage * mem.beta
             # the slowly varying part of the uncertainty, as an acceleration: h_hat ~ M0^-1 h
             delta = delta - self.model.torque_for(st.q, M_bar @ mem.h_hat)
-            dh = np.asarray(cfg.k_h) * (D @ np.asarray(cfg.L) * s if adapt else 0.0) - cfg.leakage * mem.h_hat
+            dh = np.asarray(cfg.k_h) * (DLs if adapt else 0.0) - cfg.leakage * mem.h_hat
             mem.h_hat = np.clip(mem.h_hat + dt * dh, -np.asarray(cfg.h_max), np.asarray(cfg.h_max))
         mem.beta = np.clip(mem.beta + dt * rate, 0.0, cfg.beta_max)
         return delta, rho_hat

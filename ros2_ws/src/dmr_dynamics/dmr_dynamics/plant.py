@@ -110,6 +110,8 @@ class Plant:
         # Commands waiting for the actuation delay: (time given, (V_R, V_L)).
         self._pending: deque = deque()
         self._applied = np.zeros(2)
+        self._damping = p.motor_damping + e.viscous_friction  # speed-proportional torque loss per wheel
+        self._coulomb = e.coulomb_friction
 
     @property
     def applied_voltage(self) -> np.ndarray:
@@ -157,23 +159,26 @@ class Plant:
         x = (*self.q.tolist(), *self.z.tolist())
         for _ in range(n):
             self._update_applied()
-            x = self._rk4(x, self._applied[0], self._applied[1], self.t + 0.5 * h, h)
+            # Everything but the speed terms is constant over a sub-step: the motor drive a V
+            # (after clamp and deadband) and the disturbance, taken at the sub-step's middle.
+            drive = self._wheel_torque((0.0, 0.0), self._applied, self.t + 0.5 * h)
+            x = self._rk4(x, drive, h)
             self.t += h
         self.q = np.array(x[:4])
         self.z = np.array(x[4:])
         self._update_applied()
         return self.q, self.z
 
-    def _rk4(self, x, VR, VL, t_mid, h):
+    def _rk4(self, x, drive, h):
         """RK4 over plain floats: the plant's hot loop (numpy per stage would dominate)."""
         f = self._deriv
-        k1 = f(x, VR, VL, t_mid)
-        k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)], VR, VL, t_mid)
-        k3 = f([a + 0.5 * h * b for a, b in zip(x, k2)], VR, VL, t_mid)
-        k4 = f([a + h * b for a, b in zip(x, k3)], VR, VL, t_mid)
+        k1 = f(x, drive)
+        k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)], drive)
+        k3 = f([a + 0.5 * h * b for a, b in zip(x, k2)], drive)
+        k4 = f([a + h * b for a, b in zip(x, k3)], drive)
         return [a + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
-    def _deriv(self, x, VR, VL, t):
+    def _deriv(self, x, drive):
         _, _, th2, th1, z1, z2 = x
         m = self.model
         phi = th1 - th2
@@ -182,7 +187,12 @@ class Plant:
         v2 = z1 + m._h1 * s * z2
         q_dot_th2 = (z1 * s / c - m._h1 * c * z2) / m._h2
         v1 = z1 / c
-        tR, tL = self._wheel_torque(((v1 + m._b * z2) / m._r, (v1 - m._b * z2) / m._r), (VR, VL), t)
+        wR, wL = (v1 + m._b * z2) / m._r, (v1 - m._b * z2) / m._r
+        tR = drive[0] - self._damping * wR
+        tL = drive[1] - self._damping * wL
+        if self._coulomb:
+            tR -= self._coulomb * math.tanh(wR / COULOMB_SMOOTHING)
+            tL -= self._coulomb * math.tanh(wL / COULOMB_SMOOTHING)
         d1, d2 = m._zdot_closed(phi, z1, z2, tR, tL, math, check=False)
         return (v2 * math.cos(th2), v2 * math.sin(th2), q_dot_th2, z2, d1, d2)
 
