@@ -11,6 +11,7 @@ REPO = Path(__file__).resolve().parents[4]
 BENCHMARKS = {
     "dynamics": REPO / "ros2_ws/src/dmr_dynamics/benchmarks/bench_dynamics.py",
     "controller": REPO / "ros2_ws/src/dmr_controller/benchmarks/bench_controller.py",
+    "estimator": REPO / "ros2_ws/src/dmr_estimator/benchmarks/bench_estimator.py",
 }
 
 

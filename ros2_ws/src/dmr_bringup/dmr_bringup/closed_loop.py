@@ -5,7 +5,8 @@
 1. the mocap measures both poses (true pose + Gaussian noise) and the leader's velocity
    (true v1, w1 + the paper's noise delta_k);
 2. the velocity source gives (v1, w1): `ideal` (truth), `measured` (the noisy measurement), or
-   `particle_filter`;
+   `particle_filter` (Algorithm 1 on the nominal model, fed the voltages applied over the last
+   period);
 3. the controller computes wheel torques from the measured poses, that velocity and the
    reference sample, with the nominal model;
 4. the torques become voltages by the inverse motor model (back-EMF from the same velocity),
@@ -36,11 +37,41 @@ from dmr_controller.base import Observation, wrap
 from dmr_controller.trajectory import make_trajectory
 from dmr_dynamics.model import DMRModel
 from dmr_dynamics.plant import Plant
+from dmr_estimator.particle_filter import ParticleFilter, PFConfig
 from dmr_xbee_bridge.motor import MotorMap
 
 from .scenario import Scenario
 
 PLANT_SUBSTEP = 0.01  # s; RK4: within 1e-5 m of a 1 ms sub-step over a scenario, Coulomb friction included (test)
+
+
+# Recorded per control period (SI units): truth, reference, measurement, estimate, commands.
+SERIES = (
+    "t",
+    "x",
+    "y",
+    "th1",
+    "th2",
+    "x2",
+    "y2",
+    "v1",
+    "w1",
+    "x_d",
+    "y_d",
+    "th1_d",
+    "th2_d",
+    "v_meas",
+    "w_meas",
+    "v_est",
+    "w_est",
+    "cov_vv",
+    "cov_vw",
+    "cov_ww",
+    "tau_r",
+    "tau_l",
+    "u_r",
+    "u_l",
+)
 
 
 @dataclass
@@ -63,14 +94,42 @@ class SimResult:
 class MeasuredVelocity:
     """Velocity source `measured`: the noisy measurement as it is."""
 
+    covariance = None
+
     def update(self, t, obs, measured, applied_voltage):
         return measured
 
 
-def make_velocity_source(scenario: Scenario, nominal, rng):
-    if scenario.estimator in ("measured", "ideal"):
-        return MeasuredVelocity()
-    raise NotImplementedError("estimator 'particle_filter' is not built yet (dmr_estimator issue); use estimator: measured or ideal")
+class FilteredVelocity:
+    """Velocity source `particle_filter`: Algorithm 1 on the nominal model."""
+
+    def __init__(self, scenario: Scenario, nominal):
+        self.filter = ParticleFilter(nominal, pf_config(scenario), seed=scenario.seed + 1)
+        self.covariance = np.zeros((2, 2))
+
+    def update(self, t, obs, measured, applied_voltage):
+        pose = (*obs.leader, obs.follower[2])
+        estimate = self.filter.update(t, pose, applied_voltage, measured)
+        self.covariance = estimate.covariance
+        return estimate.v, estimate.w
+
+
+def pf_config(scenario: Scenario) -> PFConfig:
+    """The filter's noise model from the scenario's noise, plus its `estimator_params` overrides."""
+    n = scenario.noise
+    base = {
+        "sigma_v": max(n.velocity, 1e-3),
+        "sigma_w": max(n.yaw_rate, 1e-3),
+        "sigma_position": max(n.position, 5e-4),
+        "sigma_heading": max(n.heading, 2e-3),
+    }
+    return PFConfig(**{**base, **scenario.estimator_params})
+
+
+def make_velocity_source(scenario: Scenario, nominal):
+    if scenario.estimator == "particle_filter":
+        return FilteredVelocity(scenario, nominal)
+    return MeasuredVelocity()
 
 
 def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimResult:
@@ -93,36 +152,11 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
         th1,
     )
     plant = Plant(true_params, scenario.effects(), q0=q0, z0=(0.0, 0.0), substep=plant_substep)
-    source = make_velocity_source(scenario, nominal, rng)
+    source = make_velocity_source(scenario, nominal)
     noise = scenario.noise
     T = 1.0 / scenario.rate_hz
     n = int(round(scenario.duration * scenario.rate_hz))
-    rec = {
-        k: np.zeros(n)
-        for k in (
-            "t",
-            "x",
-            "y",
-            "th1",
-            "th2",
-            "x2",
-            "y2",
-            "v1",
-            "w1",
-            "x_d",
-            "y_d",
-            "th1_d",
-            "th2_d",
-            "v_meas",
-            "w_meas",
-            "v_est",
-            "w_est",
-            "tau_r",
-            "tau_l",
-            "u_r",
-            "u_l",
-        )
-    }
+    rec = {k: np.zeros(n) for k in SERIES}
     rec["saturated"] = np.zeros(n, dtype=bool)
     voltage = (0.0, 0.0)
     for k in range(n):
@@ -141,29 +175,32 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
         tau, _ = controller.step(obs, velocity, ref, T)
         vr, vl, clamped = motor.voltages(tau[0], tau[1], velocity[0], velocity[1])
         voltage = (vr, vl)
-        for key, value in (
-            ("t", t),
-            ("x", x1),
-            ("y", y1),
-            ("th1", th1),
-            ("th2", q[2]),
-            ("x2", q[0]),
-            ("y2", q[1]),
-            ("v1", v1),
-            ("w1", w1),
-            ("x_d", ref.x),
-            ("y_d", ref.y),
-            ("th1_d", ref.th1),
-            ("th2_d", ref.th2),
-            ("v_meas", measured[0]),
-            ("w_meas", measured[1]),
-            ("v_est", velocity[0]),
-            ("w_est", velocity[1]),
-            ("tau_r", tau[0]),
-            ("tau_l", tau[1]),
-            ("u_r", vr),
-            ("u_l", vl),
-        ):
+        cov = source.covariance if source.covariance is not None else np.zeros((2, 2))
+        row = (
+            t,
+            x1,
+            y1,
+            th1,
+            q[2],
+            q[0],
+            q[1],
+            v1,
+            w1,
+            ref.x,
+            ref.y,
+            ref.th1,
+            ref.th2,
+            *measured,
+            *velocity,
+            cov[0, 0],
+            cov[0, 1],
+            cov[1, 1],
+            tau[0],
+            tau[1],
+            vr,
+            vl,
+        )
+        for key, value in zip(SERIES, row):
             rec[key][k] = value
         rec["saturated"][k] = clamped
         plant.step(T, voltage)

@@ -7,7 +7,8 @@ trajectory: {type: sinusoid, speed: 0.15, amplitude: 0.3, frequency: 0.05, polar
 case: measurement_noise        # nominal | measurement_noise | unmodeled_dynamics | parametric_uncertainty
 controller: robust             # robust | smc | paper | paper_smc | pid | pd | lyapunov
 controller_params: {}          # overrides of the controller's config fields
-estimator: measured            # particle_filter | measured | ideal
+estimator: particle_filter     # particle_filter | measured | ideal
+estimator_params: {}           # overrides of the particle filter's config (PFConfig fields)
 duration: 60.0                 # s
 seed: 1
 rate_hz: 10.0                  # control and link rate
@@ -65,7 +66,8 @@ class Scenario:
     case: str = "measurement_noise"
     controller: str = "robust"
     controller_params: dict = field(default_factory=dict)
-    estimator: str = "measured"
+    estimator: str = "particle_filter"
+    estimator_params: dict = field(default_factory=dict)
     duration: float = 60.0
     seed: int = 0
     rate_hz: float = 10.0
@@ -132,14 +134,14 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
     case = data.get("case", "measurement_noise")
     if case not in CASES:
         raise ValueError(f"scenario key 'case' must be one of {', '.join(CASES)}, got {case!r}")
-    estimator = data.get("estimator", "measured")
+    estimator = data.get("estimator", "particle_filter")
     if estimator not in ESTIMATORS:
         raise ValueError(f"scenario key 'estimator' must be one of {', '.join(ESTIMATORS)}, got {estimator!r}")
     pos, head = CASE_POSE_NOISE[case]
     vel = (0.0, 0.0) if case == "nominal" else PAPER_VELOCITY_NOISE
     noise_defaults = {"position": pos, "heading": head, "velocity": vel[0], "yaw_rate": vel[1]}
     noise = _sub(Noise, "noise", {**noise_defaults, **(data.get("noise") or {})})
-    for key in ("controller_params", "plant"):
+    for key in ("controller_params", "estimator_params", "plant"):
         if not isinstance(data.get(key, {}) or {}, dict):
             raise ValueError(f"scenario key '{key}' must be a mapping")
     scenario = Scenario(
@@ -149,6 +151,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         controller=str(data.get("controller", "robust")),
         controller_params=dict(data.get("controller_params") or {}),
         estimator=estimator,
+        estimator_params=dict(data.get("estimator_params") or {}),
         duration=_number("duration", data.get("duration", 60.0), positive=True),
         seed=_number("seed", data.get("seed", 0), integer=True),
         rate_hz=_number("rate_hz", data.get("rate_hz", 10.0), positive=True),
@@ -162,6 +165,11 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         scenario.effects()
     except (TypeError, ValueError) as exc:
         raise ValueError(f"scenario key 'plant': {exc}") from exc
+    from dmr_estimator.particle_filter import PFConfig
+
+    unknown = sorted(set(scenario.estimator_params) - {f.name for f in fields(PFConfig)})
+    if unknown:
+        raise ValueError(f"unknown key(s) in 'estimator_params': {', '.join(unknown)}")
     return scenario
 
 

@@ -108,7 +108,7 @@ def test_plant_substep_is_converged():
 
 
 def test_metrics_and_measurement_rmse():
-    m = run("trial1_sinusoid", duration=20.0).metrics
+    m = run("trial1_sinusoid", duration=20.0, estimator="measured").metrics
     assert set(m["e_rms"]) == {"x", "y", "theta"} and set(m["voltage_std"]) == {"right", "left"}
     assert 0.07 < m["measurement_rmse"]["v"] < 0.13 and 0.2 < m["measurement_rmse"]["w"] < 0.4
     assert m["estimation_rmse"] == m["measurement_rmse"]  # estimator: measured uses the raw measurement

@@ -30,8 +30,9 @@ def main(argv=None):
         start = time.perf_counter()
         simulate(scenario, plant_substep=substep)
         wall = time.perf_counter() - start
-        print(f"closed loop, 60 s, ideal velocities, plant sub-step {substep * 1e3:.0f} ms: {wall:.2f} s wall, "
-              f"{60.0 / wall:.0f}x real time")
+        print(
+            f"closed loop, 60 s, ideal velocities, plant sub-step {substep * 1e3:.0f} ms: {wall:.2f} s wall, {60.0 / wall:.0f}x real time"
+        )
     return 0
 
 

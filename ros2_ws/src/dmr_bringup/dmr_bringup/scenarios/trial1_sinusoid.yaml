@@ -8,7 +8,7 @@ trajectory:
   polar_origin: [-2.0, 0.0]
 case: measurement_noise
 controller: robust
-estimator: measured
+estimator: particle_filter
 duration: 40.0
 seed: 1
 transient: 10.0

@@ -9,7 +9,7 @@ trajectory:
   polar_origin: [-2.0, 0.0]
 case: unmodeled_dynamics
 controller: robust
-estimator: measured
+estimator: particle_filter
 duration: 40.0
 seed: 2
 transient: 10.0

@@ -11,7 +11,7 @@ trajectory:
   polar_origin: [-2.0, 0.0]
 case: parametric_uncertainty
 controller: robust
-estimator: measured
+estimator: particle_filter
 duration: 40.0
 seed: 3
 transient: 10.0

@@ -1,0 +1,90 @@
+"""Speed of the particle filter: `./dmr bench estimator`.
+
+Prints the time per filter step at 200, 1,000 and 10,000 particles, and the ratio against the
+baseline kept here: Algorithm 1 written directly, one particle at a time (scalar model, RK4 per
+particle, weights, systematic resampling), run in the same process on the same inputs.
+"""
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from dmr_dynamics.model import DMRModel, DMRParams
+from dmr_dynamics.plant import Plant
+from dmr_estimator.particle_filter import ParticleFilter, PFConfig, systematic_indices
+
+
+def loop_step(model, p, particles, pose, voltage, measured, dt, rng, cfg):
+    """Baseline: one step of Algorithm 1 with a Python loop over the particles."""
+    new, logw = [], []
+    for v, w in particles:
+        th1, th2 = pose[2], pose[3]
+        q = np.array([0.0, 0.0, th2, th1])
+        z = np.array([v * math.cos(th1 - th2), w])
+        h = dt / cfg.substeps
+        for _ in range(cfg.substeps):
+
+            def f(q_, z_):
+                v1, w1 = model.leader_velocity(q_, z_)
+                tau = [p.motor_gain * voltage[i] - p.motor_damping * (v1 + s * p.b * w1) / p.r for i, s in ((0, 1), (1, -1))]
+                return model.qdot(q_, z_), np.asarray(model.zdot(q_, z_, tau))
+
+            k1 = f(q, z)
+            k2 = f(q + 0.5 * h * k1[0], z + 0.5 * h * k1[1])
+            k3 = f(q + 0.5 * h * k2[0], z + 0.5 * h * k2[1])
+            k4 = f(q + h * k3[0], z + h * k3[1])
+            q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            z = z + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        v1, w1 = model.leader_velocity(q, z)
+        v1 += cfg.process_v * rng.standard_normal()
+        w1 += cfg.process_w * rng.standard_normal()
+        new.append((v1, w1))
+        logw.append(-0.5 * (((measured[0] - v1) / cfg.sigma_v) ** 2 + ((measured[1] - w1) / cfg.sigma_w) ** 2))
+    logw = np.array(logw)
+    weights = np.exp(logw - logw.max())
+    weights /= weights.sum()
+    estimate = (sum(wi * s[0] for wi, s in zip(weights, new)), sum(wi * s[1] for wi, s in zip(weights, new)))
+    idx = systematic_indices(weights, rng)
+    return [new[i] for i in idx], estimate
+
+
+def inputs(steps=12):
+    plant = Plant(z0=(0.15, 0.1))
+    rng = np.random.default_rng(0)
+    out = []
+    for k in range(steps):
+        x1, y1, th1 = plant.model.leader_pose(plant.q)
+        v, w = plant.model.leader_velocity(plant.q, plant.z)
+        out.append((k * 0.1, (x1, y1, th1, plant.q[2]), (1.1, 1.0), (v + 0.1 * rng.normal(), w + 0.3 * rng.normal())))
+        plant.step(0.1, (1.1, 1.0))
+    return out
+
+
+def main(argv=None):
+    data = inputs()
+    results = {}
+    for n in (200, 1000, 10_000):
+        pf = ParticleFilter(DMRParams(), PFConfig(particles=n), seed=0)
+        pf.update(*data[0][:2], (0.0, 0.0), data[0][3])
+        start = time.perf_counter()
+        for t, pose, volts, meas in data[1:]:
+            pf.update(t, pose, volts, meas)
+        results[n] = (time.perf_counter() - start) / (len(data) - 1)
+        print(f"particle filter, {n:>6} particles: {results[n] * 1e3:8.2f} ms/step")
+    model, p, cfg = DMRModel(), DMRParams(), PFConfig(particles=1000)
+    rng = np.random.default_rng(0)
+    particles = [(0.15 + 0.2 * rng.normal(), 0.1 + 0.6 * rng.normal()) for _ in range(1000)]
+    start = time.perf_counter()
+    steps = 3
+    for _t, pose, volts, meas in data[1 : 1 + steps]:
+        particles, _ = loop_step(model, p, particles, pose, volts, meas, 0.1, rng, cfg)
+    loop = (time.perf_counter() - start) / steps
+    print(f"baseline loop over particles, 1000: {loop * 1e3:8.2f} ms/step")
+    print(f"speed-up at 1000 particles: {loop / results[1000]:.0f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,334 @@
+"""Particle-filter velocity estimator: Algorithm 1 of Section IV. No rclpy.
+
+State of each particle, as the paper defines it: x = [x1, y1, th1, th2, x1', y1', th1', th2'].
+Internally a particle is (x1, y1, th1, th2) and z = [v1 cos(th1 - th2), w1] (7), which carry the
+same information under the no-slip constraints: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1,
+th2' from (3).
+
+One step (`update`), for I particles at once (numpy, no loop over particles):
+
+1. Sampling: every particle starts from a draw of the latest mocap pose (Vicon measures the pose
+   well; only the velocities are really uncertain) and its own velocity, and is propagated through (6) and (9)
+   over the sample period with the applied wheel voltages, each particle with its own back-EMF
+   (tau = a V - c omega_wheel + b_i), by RK4 in `substeps`, plus process noise on (v1, w1).
+   b_i is a wheel-torque bias that each particle carries and the filter infers along with the
+   velocities (a random walk): friction, a deadband or motor constants off their nominal values
+   would otherwise pull every particle to the model's wrong steady speed, faster than any
+   measurement can pull them back.
+2. Prediction: y = [v1, w1] from (47) (the signed speed along the heading; for forward motion
+   it is sqrt(x1'^2 + y1'^2)).
+3. Weighting: log-likelihood of the measured velocity theta_k under N(y_i, diag(sigma^2)); with
+   `pose_likelihood` also of the leader's new mocap pose under N(pose_i, sigma_pose^2) (beyond
+   the paper: pose differences over one period are a far better velocity sensor than delta_k;
+   the leader's kinematics do not depend on the uncertain hitch parameters).
+   Log-weights with their maximum subtracted, then normalised.
+4. Estimate: weighted mean of y and its 2x2 covariance.
+5. Resampling: systematic (default), stratified or multinomial; every step (as the paper) or
+   when the effective sample size falls below `ess_threshold` * I; then roughening (jitter of
+   `roughening` * spread * I^(-1/2)) against sample impoverishment.
+
+From particles spread at random around a first guess (0.2 m/s, 0.6 rad/s), the estimate is
+within 0.03 m/s and 0.15 rad/s of the truth after 20 steps (2 s at 10 Hz; a test holds it).
+
+Where the paper is silent: inputs that are NaN or infinite, timestamps that repeat or go back,
+and poses after a gap longer than `max_gap` are handled without ever producing a NaN: rejected
+with a reason (counted in `stats`), or, for a gap or when every weight underflows, the particles
+are reinitialised around the measurement (counted too).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from dmr_dynamics.model import JACKKNIFE_COS_MIN, DMRModel, DMRParams, JackknifeError
+
+RESAMPLERS = ("systematic", "stratified", "multinomial")
+
+
+@dataclass(frozen=True)
+class PFConfig:
+    particles: int = 200
+    sigma_v: float = 0.1  # m/s, std of the measured v1 (delta_k)
+    sigma_w: float = 0.3  # rad/s, std of the measured w1
+    process_v: float = 0.001  # m/s per step, process noise on v1
+    process_w: float = 0.01  # rad/s per step, process noise on w1
+    init_v: float = 0.2  # m/s, spread of the initial particles around the first measurement
+    init_w: float = 0.6  # rad/s
+    resampler: str = "systematic"
+    ess_threshold: float = 1.0  # resample when ESS < threshold * I; 1.0 resamples every step (the paper)
+    roughening: float = 0.02
+    substeps: int = 1  # at least; more when the speed makes the hitch dynamics fast
+    pose_likelihood: bool = False
+    sigma_position: float = 0.002  # m, std of the mocap position (for pose_likelihood)
+    sigma_heading: float = 0.01  # rad
+    max_gap: float = 1.0  # s; a longer gap between poses reinitialises the filter
+    bias_init: float = 0.005  # N m, spread of each particle's wheel-torque bias at start
+    bias_walk: float = 0.0003  # N m per step, random walk of the bias
+
+    def __post_init__(self):
+        if not (isinstance(self.particles, int) and self.particles >= 2):
+            raise ValueError(f"estimator.particles must be an integer >= 2, got {self.particles!r}")
+        for name in ("sigma_v", "sigma_w", "init_v", "init_w", "sigma_position", "sigma_heading", "max_gap"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"estimator.{name} must be a positive number, got {value!r}")
+        for name in ("process_v", "process_w", "roughening", "bias_init", "bias_walk"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"estimator.{name} must be a number >= 0, got {value!r}")
+        if not 0 < self.ess_threshold <= 1:
+            raise ValueError(f"estimator.ess_threshold must be in (0, 1], got {self.ess_threshold!r}")
+        if self.resampler not in RESAMPLERS:
+            raise ValueError(f"estimator.resampler must be one of {', '.join(RESAMPLERS)}, got {self.resampler!r}")
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            raise ValueError(f"estimator.substeps must be an integer >= 1, got {self.substeps!r}")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    t: float
+    v: float
+    w: float
+    covariance: np.ndarray  # 2x2, of (v1, w1)
+    accepted: bool  # False: this input was rejected and the estimate is the previous one
+    reason: str = ""
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def systematic_indices(weights, rng, stratified=False):
+    n = len(weights)
+    offsets = rng.random(n) if stratified else np.full(n, rng.random())
+    positions = (np.arange(n) + offsets) / n
+    cumulative = np.cumsum(weights)
+    cumulative[-1] = 1.0
+    return np.searchsorted(cumulative, positions)
+
+
+class ParticleFilter:
+    """Velocity estimator for the leader (v1, w1) from mocap poses and measured velocities."""
+
+    def __init__(self, params: DMRParams | None = None, config: PFConfig | None = None, seed: int = 0):
+        self.params = params or DMRParams()
+        self.config = config or PFConfig()
+        self.model = DMRModel(self.params)
+        self.rng = np.random.default_rng(seed)
+        self.stats: Counter = Counter()
+        self._t = None
+        self._pose = None  # latest accepted pose (x1, y1, th1, th2), unwrapped headings
+        self._prev_pose_for_diff = None
+        self.z = None  # (I, 2)
+        self.weights = None
+        self.last = None
+        self._mean = self._cov = None  # estimate of the current step, once computed
+
+    # ------------------------------------------------------------------ state
+    @property
+    def initialised(self) -> bool:
+        return self.z is not None
+
+    def states(self) -> np.ndarray:
+        """Particles as the paper's x = [x1, y1, th1, th2, x1', y1', th1', th2'] (I, 8)."""
+        x1, y1, th1, th2 = self._pose
+        d = th1 - th2
+        c = math.cos(d)
+        v = self.z[:, 0] / c
+        w = self.z[:, 1]
+        th2d = (v * math.sin(d) - self.params.h1 * w * c) / self.params.h2
+        n = len(v)
+        return np.column_stack(
+            [np.full(n, x1), np.full(n, y1), np.full(n, th1), np.full(n, th2), v * math.cos(th1), v * math.sin(th1), w, th2d]
+        )
+
+    def _initialise(self, pose, measured):
+        cfg = self.config
+        v0, w0 = measured if measured is not None else (0.0, 0.0)
+        n = cfg.particles
+        v = v0 + cfg.init_v * self.rng.standard_normal(n)
+        w = w0 + cfg.init_w * self.rng.standard_normal(n)
+        self.z = np.column_stack([v * math.cos(pose[2] - pose[3]), w])
+        self.bias = cfg.bias_init * self.rng.standard_normal((n, 2))
+        self.weights = np.full(n, 1.0 / n)
+
+    # ------------------------------------------------------------------ input checks
+    def _reject(self, reason: str, t):
+        self.stats["rejected"] += 1
+        self.stats[f"rejected: {reason}"] += 1
+        previous = self.last
+        if previous is None:
+            return Estimate(
+                float(t) if np.isfinite(t) else 0.0, 0.0, 0.0, np.diag([self.config.init_v**2, self.config.init_w**2]), False, reason
+            )
+        return Estimate(previous.t, previous.v, previous.w, previous.covariance, False, reason)
+
+    def update(self, t: float, pose, voltage=(0.0, 0.0), measured=None) -> Estimate:
+        """One filter step at time t (s) with the mocap pose (x1, y1, th1, th2), the wheel voltages
+        applied since the previous step (V_R, V_L), and the measured (v1, w1) when there is one
+        (None: differentiate successive poses). Never raises on bad input, never returns NaN."""
+        pose = np.asarray(pose, dtype=float)
+        voltage = np.asarray(voltage, dtype=float)
+        if not np.isfinite(t):
+            return self._reject("non-finite timestamp", t)
+        if pose.shape != (4,) or not np.all(np.isfinite(pose)):
+            return self._reject("non-finite or malformed pose", t)
+        if voltage.shape != (2,) or not np.all(np.isfinite(voltage)):
+            return self._reject("non-finite or malformed voltage", t)
+        if measured is not None:
+            measured = np.asarray(measured, dtype=float)
+            if measured.shape != (2,) or not np.all(np.isfinite(measured)):
+                return self._reject("non-finite or malformed measured velocity", t)
+        if self._t is not None and t <= self._t:
+            return self._reject("repeated timestamp" if t == self._t else "timestamp went backwards", t)
+        if abs(math.cos(pose[2] - pose[3])) < JACKKNIFE_COS_MIN:
+            return self._reject("pose at jack-knife", t)
+        if self._pose is not None:  # unwrap headings against the previous pose
+            pose[2] = self._pose[2] + _wrap(pose[2] - self._pose[2])
+            pose[3] = self._pose[3] + _wrap(pose[3] - self._pose[3])
+        if measured is None and self._pose is not None:
+            dt = t - self._t
+            d = pose - self._pose
+            heading = 0.5 * (pose[2] + self._pose[2])
+            measured = np.array([(d[0] * math.cos(heading) + d[1] * math.sin(heading)) / dt, d[2] / dt])
+            self.stats["differentiated"] += 1
+        if not self.initialised or (self._t is not None and t - self._t > self.config.max_gap):
+            if self.initialised:
+                self.stats["reinitialised: gap"] += 1
+            self._initialise(pose, None if measured is None else measured)
+            self._t, self._pose = t, pose
+            return self._finish(t, accepted=True)
+        try:
+            self._step(t - self._t, pose, voltage, measured)
+        except JackknifeError as exc:  # a propagated particle reached the singularity
+            self.stats["reinitialised: propagation failed"] += 1
+            self._initialise(pose, measured)
+            self._t, self._pose = t, pose
+            return self._finish(t, accepted=True, reason=str(exc))
+        self._t, self._pose = t, pose
+        return self._finish(t, accepted=True)
+
+    # ------------------------------------------------------------------ the filter
+    def _propagate(self, pose, voltage, dt):
+        """(6) + (9) for all particles from `pose` over dt: returns (pose_i (I, 4), z (I, 2))."""
+        cfg, p, m = self.config, self.params, self.model
+        n = len(self.z)
+        lim = p.voltage_limit
+        drive = (p.motor_gain * np.clip(voltage, -lim, lim))[:, None] + self.bias.T  # (2, I)
+        state = np.empty((6, n))
+        # each particle starts from its own draw of the (noisy) mocap pose, so that the spread of the
+        # predictions carries the pose noise too, the hitch angle's above all
+        jitter = self.rng.standard_normal((4, n)) * np.array(
+            [[cfg.sigma_position], [cfg.sigma_position], [cfg.sigma_heading], [cfg.sigma_heading]]
+        )
+        state[:4] = np.asarray(pose)[:, None] + jitter
+        state[4], state[5] = self.z[:, 0], self.z[:, 1]
+        # The hitch angle relaxes with time constant h2 / v1: RK4 needs sub-steps well below it.
+        v_max = float(np.max(np.abs(self.z[:, 0]))) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
+        substeps = max(cfg.substeps, math.ceil(dt * v_max / p.h2))  # h v / h2 <= 1: accurate, well inside RK4 stability
+        h = dt / substeps
+        k_b, k_r, cdamp, h1, ih2 = p.b, 1.0 / p.r, p.motor_damping, p.h1, 1.0 / p.h2
+
+        def f(x):
+            th1, th2, z1, z2 = x[2], x[3], x[4], x[5]
+            phi = th1 - th2
+            c = np.cos(phi)
+            v1 = z1 / c
+            tR = drive[0] - cdamp * (v1 + k_b * z2) * k_r
+            tL = drive[1] - cdamp * (v1 - k_b * z2) * k_r
+            d1, d2 = m._zdot_closed(phi, z1, z2, tR, tL, np, check=False)  # bad particles are weighted out
+            return np.stack([v1 * np.cos(th1), v1 * np.sin(th1), z2, (z1 * np.tan(phi) - h1 * c * z2) * ih2, d1, d2])
+
+        with np.errstate(all="ignore"):  # a particle that diverges becomes non-finite and loses its weight
+            for _ in range(substeps):
+                k1 = f(state)
+                k2 = f(state + 0.5 * h * k1)
+                k3 = f(state + 0.5 * h * k2)
+                k4 = f(state + h * k3)
+                state = state + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return state[:4].T, state[4:].T.copy()
+
+    def _step(self, dt, pose, voltage, measured):
+        cfg = self.config
+        n = len(self.z)
+        predicted_pose, z = self._propagate(self._pose, voltage, dt)
+        # process noise on (v1, w1), expressed on z at the predicted hitch angle
+        c = np.cos(predicted_pose[:, 2] - predicted_pose[:, 3])
+        z[:, 0] += cfg.process_v * c * self.rng.standard_normal(n)
+        z[:, 1] += cfg.process_w * self.rng.standard_normal(n)
+        self.bias += cfg.bias_walk * self.rng.standard_normal(self.bias.shape)
+        # particles that diverged or reached the jack-knife get no weight (and are resampled away)
+        good = np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(predicted_pose), axis=1) & (np.abs(c) > JACKKNIFE_COS_MIN)
+        self.stats["particles lost"] += int(n - good.sum())
+        c = np.where(good, c, 1.0)
+        z[~good] = 0.0
+        predicted_pose[~good] = pose
+        v, w = z[:, 0] / c, z[:, 1]
+        logw = np.log(np.maximum(self.weights, 1e-300))
+        if measured is not None:
+            logw = logw - 0.5 * (((measured[0] - v) / cfg.sigma_v) ** 2 + ((measured[1] - w) / cfg.sigma_w) ** 2)
+        if cfg.pose_likelihood:
+            sp, sh = math.sqrt(2) * cfg.sigma_position, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
+            d = predicted_pose - pose
+            # the leader's own pose only: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1 hold whatever
+            # the hitch parameters are, while th2 would carry the model's error in h1
+            logw = logw - 0.5 * ((d[:, 0] ** 2 + d[:, 1] ** 2) / sp**2 + _wrap(d[:, 2]) ** 2 / sh**2)
+        logw = np.where(good, logw, -np.inf)
+        if not good.any():
+            logw[:] = np.nan  # nothing left: recover below
+        logw -= logw.max()
+        weights = np.exp(logw)
+        total = weights.sum()
+        if not np.isfinite(total) or total <= 0:
+            self.stats["recovered: weights collapsed"] += 1
+            self._initialise(pose, measured)
+            return
+        weights /= total
+        # z is carried to the new pose: the same (v1, w1) at the new hitch angle
+        c_new = math.cos(pose[2] - pose[3])
+        z[:, 0] *= c_new / c
+        self.z, self.weights = z, weights
+        ess = 1.0 / float(np.sum(weights**2))
+        self._estimate_from(self.z, weights, c_new)
+        if ess < cfg.ess_threshold * n or cfg.ess_threshold >= 1.0:
+            self._resample()
+
+    def _estimate_from(self, z, weights, c):
+        y = np.column_stack([z[:, 0] / c, z[:, 1]])
+        mean = weights @ y
+        diff = y - mean
+        self._mean = mean
+        self._cov = (weights[:, None] * diff).T @ diff
+
+    def _resample(self):
+        cfg = self.config
+        n = len(self.z)
+        if cfg.resampler == "multinomial":
+            idx = self.rng.choice(n, size=n, p=self.weights)
+        else:
+            idx = systematic_indices(self.weights, self.rng, stratified=cfg.resampler == "stratified")
+        self.z = self.z[idx]
+        self.bias = self.bias[idx]
+        self.weights = np.full(n, 1.0 / n)
+        self.stats["resampled"] += 1
+        if cfg.roughening > 0:
+            spread = self.z.max(axis=0) - self.z.min(axis=0)
+            self.z += cfg.roughening * spread * n ** (-0.5) * self.rng.standard_normal(self.z.shape)
+
+    def _finish(self, t, accepted, reason=""):
+        self.stats["steps"] += 1
+        if self._mean is None:  # (re)initialised this step: the estimate is the particles' spread
+            self._estimate_from(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
+        mean, cov = self._mean, self._cov
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):  # belt and braces: never emit NaN
+            self.stats["recovered: non-finite estimate"] += 1
+            self._initialise(self._pose, None)
+            self._estimate_from(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
+            mean, cov = self._mean, self._cov
+        self.last = Estimate(float(t), float(mean[0]), float(mean[1]), cov.copy(), accepted, reason)
+        self._mean = None
+        return self.last

@@ -1,0 +1,156 @@
+"""The particle filter: accuracy on the shipped trials, honesty, robustness to bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dmr_bringup.closed_loop import simulate
+from dmr_bringup.scenario import load_scenario
+from dmr_dynamics.model import DMRParams
+from dmr_dynamics.plant import Plant
+from dmr_estimator.particle_filter import RESAMPLERS, ParticleFilter, PFConfig
+
+TRIALS = ["trial1_sinusoid", "trial2_lane_change", "trial3_waypoints"]
+CASES = ["measurement_noise", "unmodeled_dynamics", "parametric_uncertainty"]
+
+
+def coverage(result, transient=10.0):
+    s = result.series
+    steady = s["t"] >= transient
+    err = np.stack([s["v1"] - s["v_est"], s["w1"] - s["w_est"]], axis=1)[steady]
+    cov = np.stack([np.stack([s["cov_vv"], s["cov_vw"]], 1), np.stack([s["cov_vw"], s["cov_ww"]], 1)], 1)[steady]
+    d2 = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
+    return float(np.mean(d2 < 5.991))  # chi-square 95 % with 2 dof
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("name", TRIALS)
+def test_estimate_beats_the_raw_measurement_twice(name, case):
+    m = simulate(load_scenario(name).with_(case=case)).metrics
+    for k in ("v", "w"):
+        assert m["estimation_rmse"][k] <= 0.5 * m["measurement_rmse"][k], m
+
+
+@pytest.mark.parametrize("controller", ["robust", "smc"])
+@pytest.mark.parametrize("name", TRIALS)
+def test_the_filter_pays_in_the_closed_loop(name, controller):
+    pf = simulate(load_scenario(name).with_(controller=controller, estimator="particle_filter")).metrics["e_rms"]
+    raw = simulate(load_scenario(name).with_(controller=controller, estimator="measured")).metrics["e_rms"]
+    assert pf["x"] < raw["x"] and pf["theta"] < raw["theta"], (pf, raw)
+
+
+@pytest.mark.parametrize("name", ["trial1_sinusoid", "trial2_lane_change"])
+def test_covariance_is_honest(name):
+    assert 0.80 <= coverage(simulate(load_scenario(name))) <= 0.999
+
+
+def drive(pf, plant, steps, rng, start=0, measured=True, voltage=(1.2, 1.0)):
+    out = []
+    for k in range(start, start + steps):
+        x1, y1, th1 = plant.model.leader_pose(plant.q)
+        v, w = plant.model.leader_velocity(plant.q, plant.z)
+        meas = (v + 0.1 * rng.normal(), w + 0.3 * rng.normal()) if measured else None
+        pose = (
+            x1 + 1e-3 * rng.normal(),
+            y1 + 1e-3 * rng.normal(),
+            math.remainder(th1, 2 * math.pi),
+            math.remainder(plant.q[2], 2 * math.pi),
+        )
+        est = pf.update(k * 0.1, pose, voltage if k > start else (0.0, 0.0), meas)
+        out.append((est, v, w))
+        plant.step(0.1, voltage)
+    return out
+
+
+def test_converges_from_random_particles_within_twenty_steps():
+    plant = Plant(DMRParams(), z0=(0.2, 0.1))
+    pf = ParticleFilter(DMRParams(), seed=3)
+    rng = np.random.default_rng(0)
+    pf.update(-0.1, (*plant.model.leader_pose(plant.q), plant.q[2]))  # no velocity at all: particles around 0
+    assert abs(pf.last.v - 0.2) > 0.1
+    out = drive(pf, plant, 20, rng)  # 2 s at 10 Hz
+    est, v, w = out[-1]
+    assert abs(est.v - v) < 0.03 and abs(est.w - w) < 0.15
+
+
+def test_recovers_from_a_forced_weight_collapse():
+    plant = Plant(z0=(0.15, 0.0))
+    pf = ParticleFilter(seed=1)
+    rng = np.random.default_rng(1)
+    drive(pf, plant, 20, rng)
+    pf.weights[:] = np.nan  # every weight lost
+    est, v, w = drive(pf, plant, 1, rng, start=20)[0]
+    assert pf.stats["recovered: weights collapsed"] == 1
+    assert np.isfinite(est.v) and np.isfinite(est.w) and np.all(np.isfinite(est.covariance))
+    est, v, w = drive(pf, plant, 15, rng, start=21)[-1]
+    assert abs(est.v - v) < 0.03
+
+
+def test_same_seed_same_estimates_bit_for_bit():
+    runs = []
+    for _ in range(2):
+        plant, pf, rng = Plant(z0=(0.15, 0.1)), ParticleFilter(seed=7), np.random.default_rng(2)
+        runs.append([(e.v, e.w, e.covariance.tobytes()) for e, _, _ in drive(pf, plant, 30, rng)])
+    assert runs[0] == runs[1]
+    plant, pf, rng = Plant(z0=(0.15, 0.1)), ParticleFilter(seed=8), np.random.default_rng(2)
+    assert [(e.v, e.w) for e, _, _ in drive(pf, plant, 30, rng)] != [r[:2] for r in runs[0]]
+
+
+def test_bad_inputs_never_give_nan():
+    plant = Plant(z0=(0.15, 0.05))
+    pf = ParticleFilter(seed=2)
+    rng = np.random.default_rng(3)
+    drive(pf, plant, 10, rng)
+    pose = (*plant.model.leader_pose(plant.q), plant.q[2])
+    t = pf._t
+    cases = [
+        (t + 0.1, (np.nan, 0, 0, 0), (1, 1), (0.1, 0.0), "non-finite or malformed pose"),
+        (t + 0.1, pose, (1, 1), (np.inf, 0.0), "non-finite or malformed measured velocity"),
+        (t + 0.1, pose, (np.nan, 1), (0.1, 0.0), "non-finite or malformed voltage"),
+        (t, pose, (1, 1), (0.1, 0.0), "repeated timestamp"),
+        (t - 0.5, pose, (1, 1), (0.1, 0.0), "timestamp went backwards"),
+        (float("nan"), pose, (1, 1), (0.1, 0.0), "non-finite timestamp"),
+    ]
+    for stamp, p, volts, meas, reason in cases:
+        est = pf.update(stamp, p, volts, meas)
+        assert not est.accepted and est.reason == reason
+        assert np.isfinite(est.v) and np.isfinite(est.w)
+        assert pf.stats[f"rejected: {reason}"] == 1
+    est = pf.update(t + 2.1, pose, (1, 1), (0.15, 0.05))  # a 2 s gap
+    assert est.accepted and np.isfinite(est.v) and pf.stats["reinitialised: gap"] == 1
+    est = pf.update(t + 2.2, pose, (1, 1), (0.15, 0.05))
+    assert np.isfinite(est.v) and np.all(np.isfinite(est.covariance))
+
+
+def test_heading_wrap_and_pose_differencing():
+    """Turning through +-pi with wrapped headings, and no measured velocity: differentiate poses."""
+    plant = Plant(q0=(0, 0, 3.0, 3.0), z0=(0.15, 0.3))
+    pf = ParticleFilter(config=PFConfig(sigma_v=0.03, sigma_w=0.1), seed=4)
+    out = drive(pf, plant, 60, np.random.default_rng(4), measured=False, voltage=(1.4, 1.0))
+    assert plant.q[3] > math.pi + 0.5  # it did cross the wrap
+    errors = np.array([(e.v - v, e.w - w) for e, v, w in out[20:]])
+    assert np.sqrt(np.mean(errors**2, axis=0)).max() < 0.05
+    assert pf.stats["differentiated"] > 50
+
+
+@pytest.mark.parametrize("resampler", RESAMPLERS)
+def test_resamplers_and_ess_threshold(resampler):
+    plant = Plant(z0=(0.15, 0.05))
+    pf = ParticleFilter(config=PFConfig(resampler=resampler, ess_threshold=0.5), seed=5)
+    out = drive(pf, plant, 30, np.random.default_rng(5))
+    est, v, w = out[-1]
+    assert abs(est.v - v) < 0.03
+    assert 0 < pf.stats["resampled"] < 30  # only when the ESS fell below half
+    assert pf.states().shape == (200, 8)
+
+
+def test_config_validation():
+    for bad, key in [
+        ({"particles": 1}, "particles"),
+        ({"resampler": "best"}, "resampler"),
+        ({"sigma_v": 0.0}, "sigma_v"),
+        ({"ess_threshold": 1.5}, "ess_threshold"),
+    ]:
+        with pytest.raises(ValueError, match=key):
+            PFConfig(**bad)
