@@ -76,10 +76,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("rest", nargs=argparse.REMAINDER)
     bench.set_defaults(func=_bench)
 
+    from . import launcher
+
     launch = sub.add_parser("launch", help="start the DMR graph (sim or hardware)")
-    launch.add_argument("mode", choices=["sim", "hardware"])
-    launch.add_argument("rest", nargs=argparse.REMAINDER)
-    launch.set_defaults(func=_launch)
+    launcher.add_arguments(launch)
+    launch.set_defaults(func=launcher.main)
+
+    bag = sub.add_parser("bag", help="bag tools")
+    bag.add_argument("action", choices=["recover", "info"])
+    bag.add_argument("file")
+    bag.add_argument("--output", help="recover: where to write (default FILE.recovered.mcap)")
+    bag.set_defaults(func=_bag)
 
     simulate = sub.add_parser("simulate", help="run one scenario on the library-level closed loop (no ROS)")
     simulate.add_argument("scenario", help="a shipped scenario name or a YAML file")
@@ -94,14 +101,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _launch(args) -> int:
-    from dmr_bringup import demo
+def _bag(args) -> int:
+    from .bag import read_messages, recover
 
-    print(
-        "dmr: the ROS graph launcher is not built yet (issue: the node graph); running the library-level plant demo instead.",
-        file=sys.stderr,
-    )
-    return demo.main(args.rest)
+    try:
+        if args.action == "recover":
+            result = recover(args.file, args.output)
+            print(f"dmr bag recover: {result['messages']} messages on {result['topics']} topics -> {result['output']}"
+                  + (f" (the original ended in: {result['stopped_at']})" if result["stopped_at"] else ""))
+        else:
+            counts = {}
+            for topic, type_name, _, _ in read_messages(args.file):
+                counts[(topic, type_name)] = counts.get((topic, type_name), 0) + 1
+            for (topic, type_name), n in sorted(counts.items()):
+                print(f"{topic:32s} {type_name:45s} {n:7d}")
+    except (OSError, ValueError) as exc:
+        print(f"dmr bag: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def main(argv=None) -> int:

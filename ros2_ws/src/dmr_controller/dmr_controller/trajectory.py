@@ -51,6 +51,26 @@ class RefSample:
     phi_ddot: float
 
 
+def reference_sample(t, x, y, th1, v1, w1, v1_dot, w1_dot, th2, w2, origin) -> RefSample:
+    """The full reference from the leader's desired pose, speed, yaw rate and their rates and the
+    follower's heading and yaw rate: what /dmr/reference carries. z_d (20), its rate from (27),
+    and the polar coordinates about `origin` with two derivatives."""
+    d = th1 - th2
+    z = (v1 * math.cos(d), w1)
+    z_dot = (v1_dot * math.cos(d) - v1 * (w1 - w2) * math.sin(d), w1_dot)
+    c, s = math.cos(th1), math.sin(th1)
+    dx, dy = v1 * c, v1 * s
+    ddx, ddy = v1_dot * c - v1 * w1 * s, v1_dot * s + v1 * w1 * c
+    ex, ey = x - origin[0], y - origin[1]
+    rho = math.hypot(ex, ey)
+    rho_dot = (ex * dx + ey * dy) / rho
+    rho_ddot = (dx * dx + dy * dy + ex * ddx + ey * ddy - rho_dot**2) / rho
+    phi = math.atan2(ey, ex)
+    phi_dot = (ex * dy - ey * dx) / rho**2
+    phi_ddot = (ex * ddy - ey * ddx) / rho**2 - 2 * rho_dot * phi_dot / rho
+    return RefSample(t, x, y, th1, v1, w1, v1_dot, w1_dot, th2, w2, z, z_dot, rho, rho_dot, rho_ddot, phi, phi_dot, phi_ddot)
+
+
 class Trajectory:
     """Base: subclasses define `_path(t)` -> (x, y, x', y', x'', y'', x''', y''') for arrays t."""
 
@@ -110,23 +130,7 @@ class Trajectory:
         t = min(max(float(t), 0.0), self.duration)
         x, y, th1, v, w, v_dot, w_dot = (float(a[0]) for a in self.leader(np.array([t])))
         th2 = float(self._th2(t))
-        w2 = float(self._w2(th1, th2, v, w))
-        d = th1 - th2
-        z = (v * math.cos(d), w)
-        z_dot = (v_dot * math.cos(d) - v * (w - w2) * math.sin(d), w_dot)
-        rho, rho_dot, rho_ddot, phi, phi_dot, phi_ddot = self._polar(t)
-        return RefSample(t, x, y, th1, v, w, v_dot, w_dot, th2, w2, z, z_dot, rho, rho_dot, rho_ddot, phi, phi_dot, phi_ddot)
-
-    def _polar(self, t):
-        x, y, dx, dy, ddx, ddy, _, _ = (float(a[0]) for a in self._path(np.array([t])))
-        ex, ey = x - self.origin[0], y - self.origin[1]
-        rho = math.hypot(ex, ey)
-        rho_dot = (ex * dx + ey * dy) / rho
-        rho_ddot = (dx * dx + dy * dy + ex * ddx + ey * ddy - rho_dot**2) / rho
-        phi = math.atan2(ey, ex)
-        phi_dot = (ex * dy - ey * dx) / rho**2
-        phi_ddot = (ex * ddy - ey * ddx) / rho**2 - 2 * rho_dot * phi_dot / rho
-        return rho, rho_dot, rho_ddot, phi, phi_dot, phi_ddot
+        return reference_sample(t, x, y, th1, v, w, v_dot, w_dot, th2, float(self._w2(th1, th2, v, w)), self.origin)
 
     def follower_heading(self, t):
         return self._th2(np.clip(t, 0.0, self.duration))

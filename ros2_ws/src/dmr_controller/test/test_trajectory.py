@@ -66,3 +66,14 @@ def test_make_trajectory_validates_keys():
         make_trajectory({"type": "spiral"}, 10, 0.05, 0.05)
     with pytest.raises(ValueError, match="strictly increasing"):
         make_trajectory({"type": "waypoints", "points": [[0, 0, 0], [0, 1, 0], [10, 2, 0]]}, 10, 0.05, 0.05)
+
+
+def test_reference_survives_the_message_round_trip():
+    from dmr_controller.messages import from_point, to_point
+
+    traj = FAMILIES[5]
+    for t in (0.0, 3.3, 17.2):
+        ref = traj.sample(t)
+        back = from_point(to_point(ref, 0.05, 0.05), traj.origin)
+        for a, b in zip(ref.__dict__.values(), back.__dict__.values()):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)

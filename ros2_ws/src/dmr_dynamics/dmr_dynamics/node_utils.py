@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -94,3 +94,52 @@ def run_node(node_class, args=None, on_exit: Callable | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def declare_dataclass(node, prefix: str, instance, skip=()) -> dict:
+    """Declare one parameter per field of a config dataclass (`prefix.field`), typed by its
+    default; returns the values (tuples for arrays). The dataclass validates them: its errors
+    name the field, and become a ParameterError naming the parameter."""
+    values = {}
+    for f in fields(instance):
+        if f.name.startswith("_") or f.name in skip:
+            continue
+        default = getattr(instance, f.name)
+        if isinstance(default, tuple):
+            default = [float(v) for v in default]
+        elif isinstance(default, float) and math.isinf(default):
+            default = 1e300  # ROS parameters cannot hold inf; the dataclass treats 1e300 as no limit
+        name = f"{prefix}.{f.name}"
+        try:
+            value = node.declare_parameter(name, default, ParameterDescriptor(description=f"{prefix} field {f.name}")).value
+        except Exception as exc:
+            raise ParameterError(f"parameter '{name}': {exc}") from exc
+        values[f.name] = tuple(value) if isinstance(value, (list, tuple)) else value
+    return values
+
+
+def build_dataclass(cls, prefix: str, values: dict):
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"parameters '{prefix}.*': {exc}") from exc
+
+
+def yaw_to_quaternion(yaw: float):
+    """(x, y, z, w) of a rotation by yaw about z (REP-103)."""
+    return 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)
+
+
+def quaternion_to_yaw(q) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def seconds_to_stamp(t: float):
+    from builtin_interfaces.msg import Time
+
+    sec, nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)

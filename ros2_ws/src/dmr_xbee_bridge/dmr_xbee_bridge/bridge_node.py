@@ -22,7 +22,17 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
-from dmr_dynamics.node_utils import Param, declare_params, diagnostic, non_negative, one_of, positive, publish_diagnostics, run_node
+from dmr_dynamics.node_utils import (
+    Param,
+    declare_params,
+    diagnostic,
+    non_negative,
+    one_of,
+    positive,
+    publish_diagnostics,
+    run_node,
+    seconds_to_stamp,
+)
 
 from . import protocol as P
 from .link import SerialLink
@@ -56,6 +66,8 @@ PARAMS = [
     Param("max_torque", 1.0, "a torque command beyond +-this (N m) is rejected as out of range", positive, "> 0"),
     Param("back_emf_compensation", True, "add c * omega_wheel / a from the velocity estimate"),
     Param("write_timeout", 0.05, "seconds a serial write may block", positive, "> 0"),
+    Param("keepalive", True, "repeat the command at rate_hz when the controller is quiet (off in lockstep simulation)"),
+    Param("sync_stamps", False, "lockstep simulation: use the velocity estimate of the torque command's own stamp"),
 ]
 
 
@@ -96,10 +108,13 @@ class XBeeBridge(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointState, "/dmr/wheel_torque_cmd", self._on_torque, QoSProfile(depth=10))
         self.create_subscription(TwistWithCovarianceStamped, "/dmr/velocity_estimate", self._on_velocity, 10)
-        self.keepalive = self.create_timer(self.period, self._send)
+        self.keepalive = self.create_timer(self.period, self._send) if cfg["keepalive"] else None
+        self._estimates = {}  # stamp -> (v1, w1), for sync_stamps
+        self._pending_stamp = None
         self.create_timer(0.02, self._read_link)
         self.create_timer(1.0, self._publish_diagnostics)
-        self.link.ensure_open()
+        if self.link.ensure_open():
+            self._write(0.0, 0.0, False)
 
     # ------------------------------------------------------------------ inputs
     def _now(self) -> float:
@@ -113,8 +128,25 @@ class XBeeBridge(Node):
         else:
             self._torque = tau
         self._torque_time = now
-        if now - self._last_send >= 0.5 * self.period:
-            self._send()
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if self.cfg["sync_stamps"]:
+            self._pending_stamp = stamp
+            self._send_synced()
+        elif now - self._last_send >= 0.5 * self.period:
+            self._send(stamp=msg.header.stamp)
+
+    def _send_synced(self):
+        """Lockstep: answer the torque of stamp t with the estimate of stamp t, once both are in."""
+        t = self._pending_stamp
+        newer = any(s > t for s in self._estimates) if t is not None else False
+        if t is None or (self.cfg["back_emf_compensation"] and t not in self._estimates and not newer):
+            return  # the estimate of this period is on its way (if a newer one came, this one was lost)
+        self._velocity = self._estimates.get(t, self._velocity)
+        self._velocity_time = self._torque_time
+        for s in [s for s in self._estimates if s <= t]:
+            del self._estimates[s]
+        self._pending_stamp = None
+        self._send(stamp=seconds_to_stamp(t))
 
     def _parse_torque(self, msg: JointState):
         try:
@@ -139,7 +171,12 @@ class XBeeBridge(Node):
 
     def _on_velocity(self, msg: TwistWithCovarianceStamped):
         v, w = msg.twist.twist.linear.x, msg.twist.twist.angular.z
-        if math.isfinite(v) and math.isfinite(w):
+        if not (math.isfinite(v) and math.isfinite(w)):
+            return
+        if self.cfg["sync_stamps"]:
+            self._estimates[msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9] = (v, w)
+            self._send_synced()
+        else:
             self._velocity = (v, w)
             self._velocity_time = self._now()
 
@@ -158,20 +195,21 @@ class XBeeBridge(Node):
         self.clamped += clamped
         return vr, vl, True
 
-    def _send(self):
+    def _send(self, stamp=None):
         now = self._now()
-        self._write(*self._voltages(now))
+        self._write(*self._voltages(now), stamp=stamp)
         self._last_send = now
-        self.keepalive.reset()
+        if self.keepalive is not None:
+            self.keepalive.reset()
 
-    def _write(self, vr: float, vl: float, enabled: bool) -> bool:
+    def _write(self, vr: float, vl: float, enabled: bool, stamp=None) -> bool:
         raw, command, _ = self.encoder.encode(vr, vl, enabled)
         if not self.link.write(raw):
             return False
         self.frames_sent += 1
         self.zero_frames += not enabled
         msg = JointState()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()  # the command it answers
         msg.name = list(WHEELS)
         msg.effort = [command.u_right if enabled else 0.0, command.u_left if enabled else 0.0]
         self.voltage_pub.publish(msg)
@@ -187,9 +225,14 @@ class XBeeBridge(Node):
     # ------------------------------------------------------------------ link health
     def _read_link(self):
         if not self.link.is_open:
-            self.link.ensure_open()
+            if self.link.ensure_open():
+                self._write(0.0, 0.0, False)  # motors off until the first command: the robot knows the link is up
             return
-        for frame in self.parser.feed(self.link.read()):
+        was_open = self.link.is_open
+        data = self.link.read()
+        if was_open and not self.link.is_open:
+            return
+        for frame in self.parser.feed(data):
             if frame.frame_type == P.TX_STATUS:
                 if frame.delivery_status == 0:
                     self.status_ok += 1

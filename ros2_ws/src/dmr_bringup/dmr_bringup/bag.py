@@ -1,0 +1,174 @@
+"""rosbag2-compatible MCAP: writing raw CDR messages, recovering a crashed recording, reading back.
+
+Layout (what rosbag2's MCAP storage plugin writes, so that `ros2 bag`, Foxglove and other
+readers open our bags): profile `ros2`; one schema per message type, named `pkg/msg/Type`, with
+encoding `ros2msg` and the full .msg text followed by each dependency's text, separated by a line
+of 80 `=` and `MSG: pkg/msg/Type`; one channel per topic with message encoding `cdr` and
+metadata `offered_qos_profiles` (YAML); messages with log and publish times in nanoseconds.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+              "int64", "uint64", "string", "wstring"}
+SEPARATOR = "=" * 80
+
+
+def get_message(type_name: str):
+    """The Python class of `pkg/msg/Type`."""
+    import importlib
+
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def _share(package: str) -> Path:
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory(package))
+    except Exception:  # not in the ament index: the venv's share folder
+        return Path(sys.prefix) / "share" / package
+
+
+def message_definition(type_name: str) -> str:
+    """Full definition of `pkg/msg/Type` with its dependencies, as rosbag2 stores it."""
+    seen, order = set(), []
+
+    def visit(full):
+        if full in seen:
+            return
+        seen.add(full)
+        pkg, _, name = full.split("/")
+        text = (_share(pkg) / "msg" / f"{name}.msg").read_text()
+        order.append((full, text))
+        for line in text.splitlines():
+            tokens = line.split("#", 1)[0].split()
+            if not tokens:
+                continue
+            base = re.sub(r"(<=\d+)|(\[.*\])", "", tokens[0])  # drop bounds and array suffixes
+            if base in PRIMITIVES:  # constants and defaults are always of primitive types
+                continue
+            dep_pkg, dep_name = base.split("/")[0] if "/" in base else pkg, base.split("/")[-1]
+            visit(f"{dep_pkg}/msg/{dep_name}")
+
+    visit(type_name)
+    main, *deps = order
+    parts = [main[1].rstrip("\n")]
+    for full, text in deps:
+        parts.append(f"{SEPARATOR}\nMSG: {full}\n{text.rstrip(chr(10))}")
+    return "\n".join(parts) + "\n"
+
+
+def qos_yaml(profiles) -> str:
+    """offered_qos_profiles metadata in rosbag2's YAML shape, from rclpy QoSProfiles."""
+    if not profiles:
+        return ""
+    out = []
+    for q in profiles:
+        def duration(d):
+            ns = d.nanoseconds
+            return f"{{sec: {ns // 1_000_000_000}, nsec: {ns % 1_000_000_000}}}"
+
+        out.append(
+            f"- history: {int(q.history)}\n  depth: {q.depth}\n  reliability: {int(q.reliability)}\n"
+            f"  durability: {int(q.durability)}\n  deadline: {duration(q.deadline)}\n  lifespan: {duration(q.lifespan)}\n"
+            f"  liveliness: {int(q.liveliness)}\n  liveliness_lease_duration: {duration(q.liveliness_lease_duration)}\n"
+            f"  avoid_ros_namespace_conventions: false"
+        )
+    return "\n".join(out)
+
+
+class BagWriter:
+    """Raw CDR messages into an MCAP file in rosbag2's layout; small chunks for crash safety."""
+
+    def __init__(self, path, chunk_size: int = 64 * 1024):
+        self.path = Path(path)
+        self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="ros2", library="dmr_bringup recorder")
+        self._writer.add_metadata("rosbag2", {"ros_distro": "jazzy"})
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[str, int] = {}
+        self.messages = 0
+
+    def add_topic(self, topic: str, type_name: str, qos: str = "", definition: str | None = None) -> int:
+        if topic in self._channels:
+            return self._channels[topic]
+        if type_name not in self._schemas:
+            text = definition if definition is not None else message_definition(type_name)
+            self._schemas[type_name] = self._writer.register_schema(type_name, "ros2msg", text.encode())
+        self._channels[topic] = self._writer.register_channel(
+            topic, "cdr", self._schemas[type_name], metadata={"offered_qos_profiles": qos})
+        self._sequence[topic] = 0
+        return self._channels[topic]
+
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None):
+        self._sequence[topic] += 1
+        self._writer.add_message(self._channels[topic], log_time=log_time, data=bytes(data),
+                                 publish_time=log_time if publish_time is None else publish_time,
+                                 sequence=self._sequence[topic])
+        self.messages += 1
+
+    def flush(self):
+        self._writer.flush()
+
+    def close(self):
+        if self._file.closed:
+            return
+        self._writer.finish()
+        self._file.close()
+
+
+def recover(path, output=None) -> dict:
+    """Rewrite a bag whose recorder died (no summary, maybe a torn last chunk) into a complete,
+    indexed MCAP. Returns counts; the original is kept unless output is the same path."""
+    path = Path(path)
+    output = Path(output) if output else path.with_name(path.stem + ".recovered.mcap")
+    schemas, channels, messages, error = {}, {}, [], None
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False, emit_chunks=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Message):
+                    messages.append(record)
+        except Exception as exc:  # the torn end of a killed recording
+            error = str(exc) or type(exc).__name__
+    if not channels:
+        raise ValueError(f"{path}: no readable MCAP records (not an MCAP file, or empty)")
+    tmp = output.with_suffix(".tmp")
+    writer = BagWriter(tmp)
+    for ch in channels.values():
+        schema = schemas[ch.schema_id]
+        writer.add_topic(ch.topic, schema.name, ch.metadata.get("offered_qos_profiles", ""), schema.data.decode())
+    for m in messages:
+        ch = channels[m.channel_id]
+        writer.write(ch.topic, m.data, m.log_time, m.publish_time)
+    writer.close()
+    tmp.replace(output)
+    return {"output": str(output), "messages": len(messages), "topics": len(channels), "stopped_at": error}
+
+
+def read_messages(path, topics=None):
+    """(topic, schema name, CDR bytes, log_time ns) for every message, in log-time order.
+    A bag without a summary (a crash) is read as a stream."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        try:
+            for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+                yield channel.topic, schema.name, message.data, message.log_time
+        except Exception as exc:
+            raise ValueError(f"{path}: not a complete MCAP file ({exc}); try `./dmr bag recover {path}`") from exc

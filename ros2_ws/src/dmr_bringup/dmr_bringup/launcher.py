@@ -1,0 +1,339 @@
+"""`./dmr launch sim|hardware`: the DMR graph as child processes, one per node.
+
+Simulation: recorder, dmr_sim, vicon_sim, estimator, trajectory_planner, controller, xbee_bridge.
+Hardware: the same without dmr_sim and vicon_sim; the bridge opens the XBee adapter and the poses
+come from a motion-capture driver (vrpn_mocap topic names by default).
+
+Each node gets a parameter file generated here from the scenario (`node_parameters`, which the
+`ros2 launch` file reads too, so the two cannot drift apart). The launcher prefixes each node's
+output with its name, waits until the graph is connected before it publishes /dmr/start, stops
+after the duration or on Ctrl-C in order (the bridge first, so that it sends zero; the recorder
+last), prints where the bag is and a short metrics summary, and exits non-zero naming the node
+when a node dies.
+
+--fast: simulated time in lockstep (dmr_sim publishes /clock and waits for each command), as
+fast as the graph goes; every node uses stamps, not arrival order, so runs repeat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import yaml
+
+from dmr_controller.trajectory import make_trajectory
+from dmr_dynamics.model import DMRParams
+
+from .closed_loop import pf_config
+from .scenario import Scenario, load_scenario
+
+SIM_NODES = [
+    ("recorder", "dmr_bringup.recorder"),
+    ("dmr_sim", "dmr_dynamics.sim_node"),
+    ("vicon_sim", "dmr_dynamics.vicon_sim_node"),
+    ("estimator", "dmr_estimator.estimator_node"),
+    ("trajectory_planner", "dmr_controller.planner_node"),
+    ("controller", "dmr_controller.controller_node"),
+    ("xbee_bridge", "dmr_xbee_bridge.bridge_node"),
+]
+HARDWARE_SKIP = {"dmr_sim", "vicon_sim"}
+STOP_ORDER = ["xbee_bridge", "controller", "estimator", "trajectory_planner", "vicon_sim", "dmr_sim", "recorder"]
+
+
+def _model_params(prefix: str, params: DMRParams) -> dict:
+    return {f"{prefix}.{f.name}": float(getattr(params, f.name)) for f in fields(DMRParams)}
+
+
+def _plain(value):
+    if isinstance(value, tuple):
+        return [float(v) for v in value]
+    if isinstance(value, float) and math.isinf(value):
+        return 1e300
+    return value
+
+
+def node_parameters(scenario: Scenario, fast: bool, port: str, bag: str | None, hardware: bool = False,
+                    leader_topic: str = "/vrpn_mocap/leader/pose", follower_topic: str = "/vrpn_mocap/follower/pose",
+                    baud: int = 57600) -> dict:
+    """{node name: {parameter: value}} for a run of `scenario`."""
+    true, nominal = scenario.params()
+    traj = make_trajectory(scenario.trajectory, scenario.duration, nominal.h1, nominal.h2)
+    traj.check_plan()
+    ref0 = traj.sample(0.0)
+    off = scenario.initial_offset
+    effects = scenario.effects()
+    sim_time = {"use_sim_time": bool(fast)}
+    noise = scenario.noise
+    from dmr_controller import make_controller
+    from dmr_dynamics.model import DMRModel
+
+    law = make_controller(scenario.controller, DMRModel(nominal), traj.origin, scenario.controller_params)
+    out = {
+        "dmr_sim": {
+            **sim_time, "pty_link": port, "lockstep": bool(fast), "control_rate_hz": scenario.rate_hz,
+            "initial_pose": [ref0.x + off.x, ref0.y + off.y, ref0.th1 + off.theta, ref0.th2 + off.theta],
+            **_model_params("model", true), **{f"plant.{k}": float(v) for k, v in effects.to_dict().items()},
+        },
+        "vicon_sim": {
+            **sim_time, "rate_hz": scenario.rate_hz, "position_noise": noise.position, "heading_noise": noise.heading,
+            "velocity_noise": noise.velocity, "yaw_rate_noise": noise.yaw_rate, "seed": scenario.seed,
+        },
+        "estimator": {
+            **sim_time, "rate_hz": scenario.rate_hz, "sync_stamps": bool(fast), "seed": scenario.seed + 1,
+            "leader_pose_topic": leader_topic, "follower_pose_topic": follower_topic,
+            **_model_params("model", nominal),
+            **{f"pf.{k}": _plain(v) for k, v in pf_config(scenario).__dict__.items()},
+        },
+        "trajectory_planner": {
+            **sim_time, "trajectory": yaml.safe_dump(scenario.trajectory, default_flow_style=True).strip(),
+            "duration": scenario.duration, "rate_hz": scenario.rate_hz, "h1": nominal.h1, "h2": nominal.h2,
+            "lockstep": bool(fast),
+        },
+        "controller": {
+            **sim_time, "controller": scenario.controller, "polar_origin": list(traj.origin), "rate_hz": scenario.rate_hz,
+            "sync_stamps": bool(fast), "leader_pose_topic": leader_topic, "follower_pose_topic": follower_topic,
+            **_model_params("model", nominal), **{f"gains.{k}": _plain(v) for k, v in law.config.to_dict().items()},
+        },
+        "xbee_bridge": {
+            **sim_time, "port": port, "baud": baud, "rate_hz": scenario.rate_hz, "motor_gain": nominal.motor_gain,
+            "motor_damping": nominal.motor_damping, "wheel_radius": nominal.r, "half_track": nominal.b,
+            "voltage_limit": nominal.voltage_limit, "keepalive": not fast, "sync_stamps": bool(fast),
+        },
+        "recorder": {**sim_time, "output": bag or "/dev/null"},
+    }
+    if bag is None:
+        del out["recorder"]
+    if hardware:
+        for name in HARDWARE_SKIP:
+            out.pop(name, None)
+        out["estimator"]["use_twist"] = False  # a mocap driver's twist is not the paper's delta_k; differentiate
+    return out
+
+
+class Child:
+    def __init__(self, name, module, params_file, env):
+        self.name = name
+        self.lines = []
+        cmd = [sys.executable, "-u", "-m", module, "--ros-args", "--params-file", str(params_file)]
+        self.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                                      start_new_session=True)  # our Ctrl-C reaches the children through us, in order
+        self._thread = threading.Thread(target=self._pump, daemon=True)
+        self._thread.start()
+
+    def _pump(self):
+        for line in self.popen.stdout:
+            line = line.rstrip("\n")
+            self.lines.append(line)
+            print(f"[{self.name}] {line}", flush=True)
+
+    def alive(self):
+        return self.popen.poll() is None
+
+    def stop(self, timeout=8.0):
+        if self.alive():
+            self.popen.send_signal(signal.SIGINT)
+            try:
+                self.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        self._thread.join(timeout=2.0)
+
+
+class LaunchError(RuntimeError):
+    pass
+
+
+def _wait_line(child: Child, prefix: str, timeout: float) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for line in child.lines:
+            if line.startswith(prefix):
+                return line
+        if not child.alive():
+            raise LaunchError(f"node {child.name} died during start-up (exit code {child.popen.returncode})")
+        time.sleep(0.05)
+    raise LaunchError(f"node {child.name} did not start within {timeout:.0f} s")
+
+
+def run(args) -> int:
+    scenario = load_scenario(args.scenario)
+    changes = {k: v for k, v in (("controller", args.controller), ("seed", args.seed), ("duration", args.duration)) if v is not None}
+    scenario = scenario.with_(**changes)
+    hardware = args.mode == "hardware"
+    run_dir = Path(args.record or "bags").resolve()
+    stamp = time.strftime("%Y%m%d_%H%M%S")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    bag = None if args.no_record else str(run_dir / f"dmr_{scenario.name}_{stamp}_{os.getpid()}.mcap")
+    work = run_dir / f".run_{stamp}_{os.getpid()}"
+    work.mkdir(parents=True, exist_ok=True)
+    port = args.port if hardware else str(work / "robot")
+    params = node_parameters(scenario, args.fast and not hardware, port, bag, hardware, args.leader_pose_topic,
+                             args.follower_pose_topic, args.baud)
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
+
+    children: dict[str, Child] = {}
+    code = 0
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Empty
+
+    rclpy.init()
+    node = rclpy.create_node(f"dmr_launcher_{os.getpid()}")
+    sim_now = [0.0]
+    node.create_subscription(Clock, "/clock", lambda m: sim_now.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9), 10)
+    start_pub = node.create_publisher(Empty, "/dmr/start", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    interrupted = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
+    try:
+        for name, module in SIM_NODES:
+            if name not in params:
+                continue
+            file = work / f"{name}.yaml"
+            file.write_text(yaml.safe_dump({name: {"ros__parameters": params[name]}}))
+            children[name] = Child(name, module, file, env)
+            if name == "dmr_sim":
+                _wait_line(children[name], "dmr_sim: serial port", 30)
+            if name == "recorder":
+                _wait_line(children[name], "recorder: writing", 30)
+        _wait_for_graph(node, children, hardware, args, interrupted)
+        time.sleep(1.0)  # let discovery between the nodes themselves settle
+        start_pub.publish(Empty())
+        t_start = time.monotonic()
+        print(f"dmr: started {scenario.name} ({scenario.controller}, {'lockstep' if args.fast else 'real time'}, "
+              f"{scenario.duration:g} s)", flush=True)
+        tty = sys.stdout.isatty()
+        while not interrupted.is_set():
+            rclpy.spin_once(node, timeout_sec=0.05)
+            dead = [c for c in children.values() if not c.alive()]
+            if dead:
+                raise LaunchError(f"node {dead[0].name} died (exit code {dead[0].popen.returncode})")
+            elapsed = sim_now[0] if args.fast else time.monotonic() - t_start
+            if tty:
+                print(f"\r  t = {elapsed:6.1f} / {scenario.duration:g} s", end="", flush=True)
+            if elapsed >= scenario.duration:
+                break
+        if tty:
+            print()
+        wall = time.monotonic() - t_start
+        print(f"dmr: {'interrupted' if interrupted.is_set() else 'done'} after {wall:.1f} s wall", flush=True)
+    except LaunchError as exc:
+        print(f"dmr: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        for name in STOP_ORDER:
+            if name in children:
+                children[name].stop()
+        signal.signal(signal.SIGINT, previous)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if bag and Path(bag).exists():
+        print(f"dmr: bag {bag}")
+        try:
+            from .analysis import bag_metrics
+
+            m = bag_metrics(bag, transient=min(scenario.transient, scenario.duration / 2))
+            e = m["e_rms"]
+            print(f"dmr: e_rms x {e['x'] * 100:.2f} cm, y {e['y'] * 100:.2f} cm, theta {e['theta']:.3f} rad; "
+                  f"voltage std right {m['voltage_std']['right']:.2f} V, left {m['voltage_std']['left']:.2f} V")
+        except Exception as exc:  # a summary is a courtesy: never turn a run into a failure
+            print(f"dmr: no metrics summary ({exc})")
+    return code
+
+
+def _wait_for_graph(node, children, hardware, args, interrupted, timeout=60.0):
+    expected = set(children)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not interrupted.is_set():
+        import rclpy
+
+        rclpy.spin_once(node, timeout_sec=0.1)
+        for c in children.values():
+            if not c.alive():
+                raise LaunchError(f"node {c.name} died during start-up (exit code {c.popen.returncode})")
+        names = set(node.get_node_names())
+        links = [("/dmr/wheel_torque_cmd", 1, 1), ("/dmr/velocity_estimate", 1, 2), ("/dmr/reference", 1, 1)]
+        if not hardware:
+            links += [("/dmr/ground_truth/leader", 1, 1), ("/vrpn_mocap/leader/pose", 1, 2)]
+        connected = all(node.count_publishers(t) >= p and node.count_subscribers(t) >= s for t, p, s in links)
+        if expected <= names and connected:
+            if hardware:
+                _wait_for_poses(node, args, interrupted)
+            return
+    if interrupted.is_set():
+        raise LaunchError("interrupted during start-up")
+    missing = sorted(set(children) - set(node.get_node_names()))
+    raise LaunchError(f"graph not connected within {timeout:.0f} s" + (f"; missing nodes: {', '.join(missing)}" if missing else ""))
+
+
+def _wait_for_poses(node, args, interrupted):
+    """Hardware: refuse to start unless both pose topics speak and the estimate has settled."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped, TwistWithCovarianceStamped
+
+    seen = {args.leader_pose_topic: 0, args.follower_pose_topic: 0}
+    settled = []
+    subs = [node.create_subscription(PoseStamped, t, lambda _m, t=t: seen.__setitem__(t, seen[t] + 1), 10) for t in seen]
+    subs.append(node.create_subscription(TwistWithCovarianceStamped, "/dmr/velocity_estimate",
+                                         lambda m: settled.append(m.twist.covariance[0] < args.converged_std**2), 10))
+    deadline = time.monotonic() + args.pose_timeout
+    while time.monotonic() < deadline and not interrupted.is_set():
+        rclpy.spin_once(node, timeout_sec=0.1)
+        if all(seen.values()) and len(settled) >= 5 and all(settled[-5:]):
+            break
+    for s in subs:
+        node.destroy_subscription(s)
+    silent = [t for t, n in seen.items() if n == 0]
+    if silent:
+        raise LaunchError(f"no pose on {', '.join(silent)} within {args.pose_timeout:g} s: is the mocap driver running?")
+    if not (len(settled) >= 5 and all(settled[-5:])):
+        raise LaunchError(f"the velocity estimate did not converge (std v < {args.converged_std} m/s) within "
+                          f"{args.pose_timeout:g} s; the bridge kept sending 0 V")
+    if sys.stdin.isatty() and not args.yes:
+        input("dmr: poses and estimate are fine; press Enter to start the robot (Ctrl-C aborts) ")
+
+
+def add_arguments(parser: argparse.ArgumentParser):
+    parser.add_argument("mode", choices=["sim", "hardware"])
+    parser.add_argument("--scenario", default="trial1_sinusoid", help="a shipped scenario name or a YAML file")
+    parser.add_argument("--controller", help="override the scenario's controller")
+    parser.add_argument("--duration", type=float, help="seconds to run")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--fast", action="store_true", help="simulated time in lockstep, as fast as the graph goes")
+    parser.add_argument("--record", metavar="DIR", help="folder for the MCAP bag (default ./bags)")
+    parser.add_argument("--no-record", action="store_true")
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the graph (isolation)")
+    parser.add_argument("--port", help="hardware: serial device of the XBee adapter")
+    parser.add_argument("--baud", type=int, default=57600)
+    parser.add_argument("--leader-pose-topic", default="/vrpn_mocap/leader/pose")
+    parser.add_argument("--follower-pose-topic", default="/vrpn_mocap/follower/pose")
+    parser.add_argument("--pose-timeout", type=float, default=15.0, help="hardware: seconds to wait for poses")
+    parser.add_argument("--converged-std", type=float, default=0.05, help="hardware: estimate std of v1 to start, m/s")
+    parser.add_argument("--yes", action="store_true", help="hardware: start without asking")
+
+
+def main(args) -> int:
+    if args.mode == "hardware" and not args.port:
+        print("dmr launch hardware: --port DEV is required (the XBee adapter, e.g. /dev/ttyUSB0)", file=sys.stderr)
+        return 2
+    try:
+        return run(args)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"dmr launch: {exc}", file=sys.stderr)
+        return 2

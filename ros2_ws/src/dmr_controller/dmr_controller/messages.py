@@ -1,0 +1,62 @@
+"""Reference samples <-> trajectory_msgs/MultiDOFJointTrajectoryPoint (joints `leader`,
+`follower`). No rclpy: message classes only.
+
+Leader: transform = desired pose (x_d1, y_d1, th_d1); velocity linear.x = v_d1, angular.z =
+w_d1 (body frame); acceleration linear.x = v_d1', angular.z = w_d1'. Follower: transform =
+desired pose from (1)-(2) with the nominal h1, h2 and th_d2; velocity angular.z = w_d2.
+"""
+
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Transform, Twist
+from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+
+from .trajectory import RefSample, reference_sample
+
+JOINTS = ["leader", "follower"]
+
+
+def _transform(x, y, yaw):
+    tf = Transform()
+    tf.translation.x, tf.translation.y = float(x), float(y)
+    tf.rotation.z, tf.rotation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    return tf
+
+
+def _twist(linear_x, angular_z):
+    tw = Twist()
+    tw.linear.x, tw.angular.z = float(linear_x), float(angular_z)
+    return tw
+
+
+def _yaw(q):
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def to_point(ref: RefSample, h1: float, h2: float) -> MultiDOFJointTrajectoryPoint:
+    x2 = ref.x - h2 * math.cos(ref.th2) - h1 * math.cos(ref.th1)
+    y2 = ref.y - h2 * math.sin(ref.th2) - h1 * math.sin(ref.th1)
+    point = MultiDOFJointTrajectoryPoint()
+    point.transforms = [_transform(ref.x, ref.y, ref.th1), _transform(x2, y2, ref.th2)]
+    point.velocities = [_twist(ref.v1, ref.w1), _twist(0.0, ref.w2)]
+    point.accelerations = [_twist(ref.v1_dot, ref.w1_dot), _twist(0.0, 0.0)]
+    sec, nanosec = divmod(int(round(ref.t * 1e9)), 1_000_000_000)
+    point.time_from_start = Duration(sec=sec, nanosec=nanosec)
+    return point
+
+
+def from_point(point: MultiDOFJointTrajectoryPoint, origin) -> RefSample:
+    """Rebuild the controller's reference sample; ValueError if the point is malformed."""
+    if len(point.transforms) < 2 or len(point.velocities) < 2 or len(point.accelerations) < 1:
+        raise ValueError("reference point needs transforms and velocities for leader and follower")
+    lead, foll = point.transforms[0], point.transforms[1]
+    values = (lead.translation.x, lead.translation.y, _yaw(lead.rotation), point.velocities[0].linear.x,
+              point.velocities[0].angular.z, point.accelerations[0].linear.x, point.accelerations[0].angular.z,
+              _yaw(foll.rotation), point.velocities[1].angular.z)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError("reference point holds a non-finite value")
+    t = point.time_from_start.sec + point.time_from_start.nanosec * 1e-9
+    return reference_sample(t, *values, origin)

@@ -1,0 +1,187 @@
+"""`dmr_sim`: the simulated robot at the far end of the serial link.
+
+The plant (true parameters, `model.*` and `plant.*` parameters) is driven by the voltages that
+the robot emulator decodes from the serial link: a pseudo-terminal that this node creates and
+links to `pty_link` (the bridge opens that path), or an existing `port`. It publishes the truth
+on /dmr/ground_truth/{leader,follower} (nav_msgs/Odometry) and, on simulated time, /clock.
+
+Real time (lockstep false): the plant advances with the wall clock at `physics_rate_hz` and the
+truth is published at `publish_rate_hz`, as a robot in a motion-capture room would move.
+
+Lockstep (the launcher's --fast): time is simulated. Per control period T = 1/control_rate_hz,
+dmr_sim publishes /clock and the truth for t_k, waits for the command frame that the graph sends
+in answer, then integrates the plant over T with it and moves on: as fast as the graph can go,
+and the same inputs give the same run. Before the first period it waits for /dmr/start.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Empty
+
+from .model import DMRParams
+from .node_utils import (
+    Param,
+    build_dataclass,
+    declare_dataclass,
+    declare_params,
+    diagnostic,
+    positive,
+    publish_diagnostics,
+    run_node,
+    seconds_to_stamp,
+    yaw_to_quaternion,
+)
+from .plant import Plant, PlantEffects
+
+PARAMS = [
+    Param("port", "", "serial port to read commands from; empty: create a pty and link it to pty_link"),
+    Param("pty_link", "/tmp/dmr_robot", "path of the link to the pty's slave side, for the bridge to open"),
+    Param("api_mode", "2", "XBee API mode of the link: '1', '2' or 'transparent'", lambda v: v in ("1", "2", "transparent"),
+          "'1', '2' or 'transparent'"),
+    Param("robot_address", "0x0013A200400A0127", "64-bit XBee address of the simulated leader"),
+    Param("initial_pose", [0.0, 0.0, 0.0, 0.0], "x1, y1, th1, th2 of the robots at the start (m, rad)",
+          lambda v: len(v) == 4 and all(math.isfinite(x) for x in v), "4 finite numbers"),
+    Param("lockstep", False, "simulated time in lockstep with the graph (publishes /clock)"),
+    Param("control_rate_hz", 10.0, "lockstep: the control period is 1/this", positive, "> 0"),
+    Param("physics_rate_hz", 100.0, "real time: plant steps per second", positive, "> 0"),
+    Param("publish_rate_hz", 100.0, "real time: ground-truth messages per second", positive, "> 0"),
+    Param("substep", 0.01, "RK4 sub-step of the plant, s", positive, "> 0"),
+    Param("frame_timeout", 2.0, "lockstep: wall seconds to wait for a command frame before giving up (0 V)", positive,
+          "> 0"),
+    Param("watchdog", 0.5, "firmware watchdog: seconds without a valid frame before the motors stop", positive, "> 0"),
+]
+
+
+class DMRSim(Node):
+    def __init__(self):
+        super().__init__("dmr_sim")
+        cfg = declare_params(self, PARAMS)
+        params = build_dataclass(DMRParams, "model", declare_dataclass(self, "model", DMRParams()))
+        effects = build_dataclass(PlantEffects, "plant", declare_dataclass(self, "plant", PlantEffects()))
+        self.cfg = cfg
+        x1, y1, th1, th2 = cfg["initial_pose"]
+        q0 = (x1 - params.h2 * math.cos(th2) - params.h1 * math.cos(th1),
+              y1 - params.h2 * math.sin(th2) - params.h1 * math.sin(th1), th2, th1)
+        self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"])
+
+        from dmr_xbee_bridge.robot_emulator import PtyPort, RobotEmulator, SerialPort
+
+        self.port = SerialPort(cfg["port"]) if cfg["port"] else PtyPort(cfg["pty_link"])
+        self.frames = 0
+        self.emulator = RobotEmulator(self.port, cfg["api_mode"], int(str(cfg["robot_address"]), 0), cfg["watchdog"],
+                                      on_event=self._on_frame)
+        self.get_logger().info(f"robot serial port: {self.port.path}")
+        print(f"dmr_sim: serial port {self.port.path}", flush=True)  # the launcher waits for this line
+
+        self.pub_leader = self.create_publisher(Odometry, "/dmr/ground_truth/leader", 20)
+        self.pub_follower = self.create_publisher(Odometry, "/dmr/ground_truth/follower", 20)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.started = False
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(Empty, "/dmr/start", self._on_start, latched)
+        if cfg["lockstep"]:
+            self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+            self.period = 1.0 / cfg["control_rate_hz"]
+            self.tick = 0
+            self._publish_clock(0.0)
+            self.create_timer(0.005, self._lockstep, clock=self._wall_clock())
+        else:
+            self._wall_start = time.monotonic()
+            self.create_timer(1.0 / cfg["physics_rate_hz"], self._realtime_step)
+            self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_truth)
+        self.create_timer(0.01, lambda: self.emulator.poll(0.0), clock=self._wall_clock())
+        self.create_timer(1.0, self._diagnostics, clock=self._wall_clock())
+
+    def _wall_clock(self):
+        from rclpy.clock import Clock as RosClock
+        from rclpy.clock import ClockType
+
+        return RosClock(clock_type=ClockType.STEADY_TIME)
+
+    def _on_frame(self, event):
+        if "seq" in event:
+            self.frames += 1
+
+    def _on_start(self, _msg):
+        if not self.started:
+            self.get_logger().info("start")
+        self.started = True
+
+    # ------------------------------------------------------------------ real time
+    def _realtime_step(self):
+        target = time.monotonic() - self._wall_start
+        dt = target - self.plant.t
+        if dt > 0:
+            self.plant.step(min(dt, 0.1), self.emulator.applied_voltage)
+
+    # ------------------------------------------------------------------ lockstep
+    def _publish_clock(self, t):
+        self.clock_pub.publish(Clock(clock=seconds_to_stamp(t)))
+
+    def _lockstep(self):
+        """One period per call once started: truth for t_k out, wait for the answer, integrate."""
+        if not self.started:
+            return
+        t = self.tick * self.period
+        frames_before = self.frames
+        self._publish_clock(t)
+        self._publish_truth(t)
+        deadline = time.monotonic() + self.cfg["frame_timeout"]
+        while self.frames == frames_before:
+            self.emulator.poll(0.005)
+            if time.monotonic() > deadline:
+                self.get_logger().error(f"no command frame for t = {t:.2f} s within {self.cfg['frame_timeout']} s: "
+                                        "integrating with 0 V", throttle_duration_sec=5.0)
+                break
+        voltage = self.emulator.applied_voltage if self.frames > frames_before else (0.0, 0.0)
+        self.plant.step(self.period, voltage)
+        self.tick += 1
+
+    # ------------------------------------------------------------------ output
+    def _publish_truth(self, t=None):
+        stamp = seconds_to_stamp(t) if t is not None else self.get_clock().now().to_msg()
+        m = self.plant.model
+        q, z = self.plant.q, self.plant.z
+        x1, y1, th1 = m.leader_pose(q)
+        v1, w1 = m.leader_velocity(q, z)
+        q_dot = m.qdot(q, z)
+        v2 = q_dot[0] * math.cos(q[2]) + q_dot[1] * math.sin(q[2])
+        for pub, child, (x, y, yaw), (v, w) in ((self.pub_leader, "leader", (x1, y1, th1), (v1, w1)),
+                                                (self.pub_follower, "follower", (q[0], q[1], q[2]), (v2, q_dot[2]))):
+            msg = Odometry()
+            msg.header.stamp = stamp
+            msg.header.frame_id = "world"
+            msg.child_frame_id = child
+            msg.pose.pose.position.x, msg.pose.pose.position.y = float(x), float(y)
+            o = msg.pose.pose.orientation
+            o.x, o.y, o.z, o.w = yaw_to_quaternion(float(yaw))
+            msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)  # body frame (REP-105)
+            pub.publish(msg)
+
+    def _diagnostics(self):
+        hitch = abs(math.remainder(self.plant.q[3] - self.plant.q[2], 2 * math.pi))
+        level = DiagnosticStatus.OK if hitch < 1.2 else DiagnosticStatus.WARN
+        publish_diagnostics(self, self.diag_pub, diagnostic(
+            "dmr_sim: plant", "simulating" if self.started or not self.cfg["lockstep"] else "waiting for /dmr/start",
+            level, hardware_id=self.port.path, sim_time=f"{self.plant.t:.2f}", frames=self.frames,
+            watchdog_stops=self.emulator.watchdog_stops, hitch_angle=f"{hitch:.3f}",
+            applied_voltage=str(self.emulator.applied_voltage)))
+
+    def close(self):
+        self.port.close()
+
+
+def main(args=None) -> int:
+    return run_node(DMRSim, args, on_exit=DMRSim.close)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
