@@ -13,6 +13,7 @@
   <exec_depend>dmr_controller</exec_depend>
   <exec_depend>dmr_xbee_bridge</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -13,6 +13,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/scenarios", glob("dmr_bringup/scenarios/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -21,6 +22,9 @@ setup(
     description=("Launcher and CLI, configuration and scenarios, MCAP recorder, replay, reports and benchmarks for DMR."),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "recorder = dmr_bringup.recorder:main",
+            "dmr = dmr_bringup.cli:main",
+        ],
     },
 )

@@ -23,6 +23,9 @@ setup(
     ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "trajectory_planner = dmr_controller.planner_node:main",
+            "controller = dmr_controller.controller_node:main",
+        ],
     },
 )

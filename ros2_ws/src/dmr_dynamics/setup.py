@@ -22,6 +22,9 @@ setup(
     ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "dmr_sim = dmr_dynamics.sim_node:main",
+            "vicon_sim = dmr_dynamics.vicon_sim_node:main",
+        ],
     },
 )

@@ -20,6 +20,8 @@ setup(
     description="Particle-filter velocity estimator (Algorithm 1) and the estimator node.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "estimator = dmr_estimator.estimator_node:main",
+        ],
     },
 )

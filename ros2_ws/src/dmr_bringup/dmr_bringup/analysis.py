@@ -68,12 +68,25 @@ def series(path) -> dict:
         v1 = truth.twist.twist.linear.x if hasattr(truth, "twist") else math.nan
         w1 = truth.twist.twist.angular.z if hasattr(truth, "twist") else math.nan
         u = list(volt.effort) if volt is not None and len(volt.effort) == 2 else [0.0, 0.0]
-        rows.append((
-            p.time_from_start.sec + p.time_from_start.nanosec * 1e-9, pose.position.x, pose.position.y, _yaw(pose.orientation),
-            p.transforms[0].translation.x, p.transforms[0].translation.y, _yaw(p.transforms[0].rotation), v1, w1,
-            est.twist.twist.linear.x if est else math.nan, est.twist.twist.angular.z if est else math.nan,
-            meas.twist.linear.x if meas else math.nan, meas.twist.angular.z if meas else math.nan, u[0], u[1],
-        ))
+        rows.append(
+            (
+                p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
+                pose.position.x,
+                pose.position.y,
+                _yaw(pose.orientation),
+                p.transforms[0].translation.x,
+                p.transforms[0].translation.y,
+                _yaw(p.transforms[0].rotation),
+                v1,
+                w1,
+                est.twist.twist.linear.x if est else math.nan,
+                est.twist.twist.angular.z if est else math.nan,
+                meas.twist.linear.x if meas else math.nan,
+                meas.twist.angular.z if meas else math.nan,
+                u[0],
+                u[1],
+            )
+        )
     if not rows:
         raise ValueError(f"{path}: no reference could be matched with a pose")
     keys = ("t", "x", "y", "th1", "x_d", "y_d", "th1_d", "v1", "w1", "v_est", "w_est", "v_meas", "w_meas", "u_r", "u_l")
@@ -87,7 +100,8 @@ def bag_metrics(path, transient=10.0) -> dict:
     rec = series(path)
     has_truth = np.all(np.isfinite(rec["v1"]))
     has_est = has_truth and np.all(np.isfinite(rec["v_est"])) and np.all(np.isfinite(rec["v_meas"]))
-    metrics = compute_metrics(rec if has_est else {k: v for k, v in rec.items() if k != "v_est"}, transient,
-                              "particle_filter" if has_est else "ideal")
+    metrics = compute_metrics(
+        rec if has_est else {k: v for k, v in rec.items() if k != "v_est"}, transient, "particle_filter" if has_est else "ideal"
+    )
     metrics["samples"] = int(len(rec["t"]))
     return metrics

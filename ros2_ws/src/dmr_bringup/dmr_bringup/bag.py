@@ -18,8 +18,23 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
-              "int64", "uint64", "string", "wstring"}
+PRIMITIVES = {
+    "bool",
+    "byte",
+    "char",
+    "float32",
+    "float64",
+    "int8",
+    "uint8",
+    "int16",
+    "uint16",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "string",
+    "wstring",
+}
 SEPARATOR = "=" * 80
 
 
@@ -75,6 +90,7 @@ def qos_yaml(profiles) -> str:
         return ""
     out = []
     for q in profiles:
+
         def duration(d):
             ns = d.nanoseconds
             return f"{{sec: {ns // 1_000_000_000}, nsec: {ns % 1_000_000_000}}}"
@@ -109,15 +125,20 @@ class BagWriter:
             text = definition if definition is not None else message_definition(type_name)
             self._schemas[type_name] = self._writer.register_schema(type_name, "ros2msg", text.encode())
         self._channels[topic] = self._writer.register_channel(
-            topic, "cdr", self._schemas[type_name], metadata={"offered_qos_profiles": qos})
+            topic, "cdr", self._schemas[type_name], metadata={"offered_qos_profiles": qos}
+        )
         self._sequence[topic] = 0
         return self._channels[topic]
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None):
         self._sequence[topic] += 1
-        self._writer.add_message(self._channels[topic], log_time=log_time, data=bytes(data),
-                                 publish_time=log_time if publish_time is None else publish_time,
-                                 sequence=self._sequence[topic])
+        self._writer.add_message(
+            self._channels[topic],
+            log_time=log_time,
+            data=bytes(data),
+            publish_time=log_time if publish_time is None else publish_time,
+            sequence=self._sequence[topic],
+        )
         self.messages += 1
 
     def flush(self):

@@ -107,8 +107,10 @@ def _bag(args) -> int:
     try:
         if args.action == "recover":
             result = recover(args.file, args.output)
-            print(f"dmr bag recover: {result['messages']} messages on {result['topics']} topics -> {result['output']}"
-                  + (f" (the original ended in: {result['stopped_at']})" if result["stopped_at"] else ""))
+            print(
+                f"dmr bag recover: {result['messages']} messages on {result['topics']} topics -> {result['output']}"
+                + (f" (the original ended in: {result['stopped_at']})" if result["stopped_at"] else "")
+            )
         else:
             counts = {}
             for topic, type_name, _, _ in read_messages(args.file):

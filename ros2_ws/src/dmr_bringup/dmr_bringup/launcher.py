@@ -61,9 +61,16 @@ def _plain(value):
     return value
 
 
-def node_parameters(scenario: Scenario, fast: bool, port: str, bag: str | None, hardware: bool = False,
-                    leader_topic: str = "/vrpn_mocap/leader/pose", follower_topic: str = "/vrpn_mocap/follower/pose",
-                    baud: int = 57600) -> dict:
+def node_parameters(
+    scenario: Scenario,
+    fast: bool,
+    port: str,
+    bag: str | None,
+    hardware: bool = False,
+    leader_topic: str = "/vrpn_mocap/leader/pose",
+    follower_topic: str = "/vrpn_mocap/follower/pose",
+    baud: int = 57600,
+) -> dict:
     """{node name: {parameter: value}} for a run of `scenario`."""
     true, nominal = scenario.params()
     traj = make_trajectory(scenario.trajectory, scenario.duration, nominal.h1, nominal.h2)
@@ -79,34 +86,66 @@ def node_parameters(scenario: Scenario, fast: bool, port: str, bag: str | None, 
     law = make_controller(scenario.controller, DMRModel(nominal), traj.origin, scenario.controller_params)
     out = {
         "dmr_sim": {
-            **sim_time, "pty_link": port, "lockstep": bool(fast), "control_rate_hz": scenario.rate_hz,
+            **sim_time,
+            "pty_link": port,
+            "lockstep": bool(fast),
+            "control_rate_hz": scenario.rate_hz,
+            "end_time": scenario.duration if fast else 0.0,
             "initial_pose": [ref0.x + off.x, ref0.y + off.y, ref0.th1 + off.theta, ref0.th2 + off.theta],
-            **_model_params("model", true), **{f"plant.{k}": float(v) for k, v in effects.to_dict().items()},
+            **_model_params("model", true),
+            **{f"plant.{k}": float(v) for k, v in effects.to_dict().items()},
         },
         "vicon_sim": {
-            **sim_time, "rate_hz": scenario.rate_hz, "position_noise": noise.position, "heading_noise": noise.heading,
-            "velocity_noise": noise.velocity, "yaw_rate_noise": noise.yaw_rate, "seed": scenario.seed,
+            **sim_time,
+            "rate_hz": scenario.rate_hz,
+            "position_noise": noise.position,
+            "heading_noise": noise.heading,
+            "velocity_noise": noise.velocity,
+            "yaw_rate_noise": noise.yaw_rate,
+            "seed": scenario.seed,
         },
         "estimator": {
-            **sim_time, "rate_hz": scenario.rate_hz, "sync_stamps": bool(fast), "seed": scenario.seed + 1,
-            "leader_pose_topic": leader_topic, "follower_pose_topic": follower_topic,
+            **sim_time,
+            "rate_hz": scenario.rate_hz,
+            "sync_stamps": bool(fast),
+            "seed": scenario.seed + 1,
+            "leader_pose_topic": leader_topic,
+            "follower_pose_topic": follower_topic,
             **_model_params("model", nominal),
             **{f"pf.{k}": _plain(v) for k, v in pf_config(scenario).__dict__.items()},
         },
         "trajectory_planner": {
-            **sim_time, "trajectory": yaml.safe_dump(scenario.trajectory, default_flow_style=True).strip(),
-            "duration": scenario.duration, "rate_hz": scenario.rate_hz, "h1": nominal.h1, "h2": nominal.h2,
+            **sim_time,
+            "trajectory": yaml.safe_dump(scenario.trajectory, default_flow_style=True).strip(),
+            "duration": scenario.duration,
+            "rate_hz": scenario.rate_hz,
+            "h1": nominal.h1,
+            "h2": nominal.h2,
             "lockstep": bool(fast),
         },
         "controller": {
-            **sim_time, "controller": scenario.controller, "polar_origin": list(traj.origin), "rate_hz": scenario.rate_hz,
-            "sync_stamps": bool(fast), "leader_pose_topic": leader_topic, "follower_pose_topic": follower_topic,
-            **_model_params("model", nominal), **{f"gains.{k}": _plain(v) for k, v in law.config.to_dict().items()},
+            **sim_time,
+            "controller": scenario.controller,
+            "polar_origin": list(traj.origin),
+            "rate_hz": scenario.rate_hz,
+            "sync_stamps": bool(fast),
+            "leader_pose_topic": leader_topic,
+            "follower_pose_topic": follower_topic,
+            **_model_params("model", nominal),
+            **{f"gains.{k}": _plain(v) for k, v in law.config.to_dict().items()},
         },
         "xbee_bridge": {
-            **sim_time, "port": port, "baud": baud, "rate_hz": scenario.rate_hz, "motor_gain": nominal.motor_gain,
-            "motor_damping": nominal.motor_damping, "wheel_radius": nominal.r, "half_track": nominal.b,
-            "voltage_limit": nominal.voltage_limit, "keepalive": not fast, "sync_stamps": bool(fast),
+            **sim_time,
+            "port": port,
+            "baud": baud,
+            "rate_hz": scenario.rate_hz,
+            "motor_gain": nominal.motor_gain,
+            "motor_damping": nominal.motor_damping,
+            "wheel_radius": nominal.r,
+            "half_track": nominal.b,
+            "voltage_limit": nominal.voltage_limit,
+            "keepalive": not fast,
+            "sync_stamps": bool(fast),
         },
         "recorder": {**sim_time, "output": bag or "/dev/null"},
     }
@@ -124,8 +163,9 @@ class Child:
         self.name = name
         self.lines = []
         cmd = [sys.executable, "-u", "-m", module, "--ros-args", "--params-file", str(params_file)]
-        self.popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                                      start_new_session=True)  # our Ctrl-C reaches the children through us, in order
+        self.popen = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True
+        )  # our Ctrl-C reaches the children through us, in order
         self._thread = threading.Thread(target=self._pump, daemon=True)
         self._thread.start()
 
@@ -177,8 +217,9 @@ def run(args) -> int:
     work = run_dir / f".run_{stamp}_{os.getpid()}"
     work.mkdir(parents=True, exist_ok=True)
     port = args.port if hardware else str(work / "robot")
-    params = node_parameters(scenario, args.fast and not hardware, port, bag, hardware, args.leader_pose_topic,
-                             args.follower_pose_topic, args.baud)
+    params = node_parameters(
+        scenario, args.fast and not hardware, port, bag, hardware, args.leader_pose_topic, args.follower_pose_topic, args.baud
+    )
     env = dict(os.environ)
     if args.domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(args.domain_id)
@@ -213,18 +254,26 @@ def run(args) -> int:
             if name == "recorder":
                 _wait_line(children[name], "recorder: writing", 30)
         _wait_for_graph(node, children, hardware, args, interrupted)
-        time.sleep(1.0)  # let discovery between the nodes themselves settle
+        time.sleep(args.settle)  # let discovery between the nodes themselves settle (the launcher sees only its own view)
         start_pub.publish(Empty())
         t_start = time.monotonic()
-        print(f"dmr: started {scenario.name} ({scenario.controller}, {'lockstep' if args.fast else 'real time'}, "
-              f"{scenario.duration:g} s)", flush=True)
+        print(
+            f"dmr: started {scenario.name} ({scenario.controller}, {'lockstep' if args.fast else 'real time'}, {scenario.duration:g} s)",
+            flush=True,
+        )
         tty = sys.stdout.isatty()
         while not interrupted.is_set():
             rclpy.spin_once(node, timeout_sec=0.05)
             dead = [c for c in children.values() if not c.alive()]
             if dead:
+                # let the rest of the graph react as it must (the bridge: 0 V after its timeout), on record
+                grace = time.monotonic() + 1.0
+                while time.monotonic() < grace:
+                    rclpy.spin_once(node, timeout_sec=0.05)
                 raise LaunchError(f"node {dead[0].name} died (exit code {dead[0].popen.returncode})")
             elapsed = sim_now[0] if args.fast else time.monotonic() - t_start
+            if args.fast and elapsed >= scenario.duration:
+                time.sleep(0.5)  # the last period's messages are on their way to the recorder
             if tty:
                 print(f"\r  t = {elapsed:6.1f} / {scenario.duration:g} s", end="", flush=True)
             if elapsed >= scenario.duration:
@@ -250,8 +299,10 @@ def run(args) -> int:
 
             m = bag_metrics(bag, transient=min(scenario.transient, scenario.duration / 2))
             e = m["e_rms"]
-            print(f"dmr: e_rms x {e['x'] * 100:.2f} cm, y {e['y'] * 100:.2f} cm, theta {e['theta']:.3f} rad; "
-                  f"voltage std right {m['voltage_std']['right']:.2f} V, left {m['voltage_std']['left']:.2f} V")
+            print(
+                f"dmr: e_rms x {e['x'] * 100:.2f} cm, y {e['y'] * 100:.2f} cm, theta {e['theta']:.3f} rad; "
+                f"voltage std right {m['voltage_std']['right']:.2f} V, left {m['voltage_std']['left']:.2f} V"
+            )
         except Exception as exc:  # a summary is a courtesy: never turn a run into a failure
             print(f"dmr: no metrics summary ({exc})")
     return code
@@ -268,10 +319,9 @@ def _wait_for_graph(node, children, hardware, args, interrupted, timeout=60.0):
             if not c.alive():
                 raise LaunchError(f"node {c.name} died during start-up (exit code {c.popen.returncode})")
         names = set(node.get_node_names())
-        links = [("/dmr/wheel_torque_cmd", 1, 1), ("/dmr/velocity_estimate", 1, 2), ("/dmr/reference", 1, 1)]
-        if not hardware:
-            links += [("/dmr/ground_truth/leader", 1, 1), ("/vrpn_mocap/leader/pose", 1, 2)]
-        connected = all(node.count_publishers(t) >= p and node.count_subscribers(t) >= s for t, p, s in links)
+        connected = all(
+            node.count_publishers(t) >= 1 and node.count_subscribers(t) >= n for t, n in _expected_subscribers(children, hardware).items()
+        )
         if expected <= names and connected:
             if hardware:
                 _wait_for_poses(node, args, interrupted)
@@ -282,6 +332,29 @@ def _wait_for_graph(node, children, hardware, args, interrupted, timeout=60.0):
     raise LaunchError(f"graph not connected within {timeout:.0f} s" + (f"; missing nodes: {', '.join(missing)}" if missing else ""))
 
 
+def _expected_subscribers(children, hardware) -> dict:
+    """topic -> how many of our nodes subscribe it: all of them must be discovered before the start."""
+    subscribers = {
+        "/vrpn_mocap/leader/pose": ["estimator", "controller", "recorder"],
+        "/vrpn_mocap/follower/pose": ["estimator", "controller", "recorder"],
+        "/dmr/reference": ["controller", "recorder"],
+        "/dmr/velocity_estimate": ["controller", "xbee_bridge", "recorder"],
+        "/dmr/wheel_torque_cmd": ["xbee_bridge", "recorder"],
+        "/dmr/wheel_voltage_cmd": ["estimator", "recorder"],
+    }
+    if hardware:  # the poses come from outside: _wait_for_poses says which topic is silent
+        del subscribers["/vrpn_mocap/leader/pose"], subscribers["/vrpn_mocap/follower/pose"]
+    else:
+        subscribers.update(
+            {
+                "/vrpn_mocap/leader/twist": ["estimator", "recorder"],
+                "/dmr/ground_truth/leader": ["vicon_sim", "recorder"],
+                "/dmr/ground_truth/follower": ["vicon_sim", "recorder"],
+            }
+        )
+    return {t: sum(n in children for n in names) for t, names in subscribers.items()}
+
+
 def _wait_for_poses(node, args, interrupted):
     """Hardware: refuse to start unless both pose topics speak and the estimate has settled."""
     import rclpy
@@ -290,8 +363,14 @@ def _wait_for_poses(node, args, interrupted):
     seen = {args.leader_pose_topic: 0, args.follower_pose_topic: 0}
     settled = []
     subs = [node.create_subscription(PoseStamped, t, lambda _m, t=t: seen.__setitem__(t, seen[t] + 1), 10) for t in seen]
-    subs.append(node.create_subscription(TwistWithCovarianceStamped, "/dmr/velocity_estimate",
-                                         lambda m: settled.append(m.twist.covariance[0] < args.converged_std**2), 10))
+    subs.append(
+        node.create_subscription(
+            TwistWithCovarianceStamped,
+            "/dmr/velocity_estimate",
+            lambda m: settled.append(m.twist.covariance[0] < args.converged_std**2),
+            10,
+        )
+    )
     deadline = time.monotonic() + args.pose_timeout
     while time.monotonic() < deadline and not interrupted.is_set():
         rclpy.spin_once(node, timeout_sec=0.1)
@@ -303,8 +382,10 @@ def _wait_for_poses(node, args, interrupted):
     if silent:
         raise LaunchError(f"no pose on {', '.join(silent)} within {args.pose_timeout:g} s: is the mocap driver running?")
     if not (len(settled) >= 5 and all(settled[-5:])):
-        raise LaunchError(f"the velocity estimate did not converge (std v < {args.converged_std} m/s) within "
-                          f"{args.pose_timeout:g} s; the bridge kept sending 0 V")
+        raise LaunchError(
+            f"the velocity estimate did not converge (std v < {args.converged_std} m/s) within "
+            f"{args.pose_timeout:g} s; the bridge kept sending 0 V"
+        )
     if sys.stdin.isatty() and not args.yes:
         input("dmr: poses and estimate are fine; press Enter to start the robot (Ctrl-C aborts) ")
 
@@ -326,6 +407,7 @@ def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument("--pose-timeout", type=float, default=15.0, help="hardware: seconds to wait for poses")
     parser.add_argument("--converged-std", type=float, default=0.05, help="hardware: estimate std of v1 to start, m/s")
     parser.add_argument("--yes", action="store_true", help="hardware: start without asking")
+    parser.add_argument("--settle", type=float, default=3.0, help="seconds between a connected graph and the start")
 
 
 def main(args) -> int:

@@ -55,10 +55,12 @@ class Recorder(Node):
                 continue
             msg_type = get_message(type_name)
             self._types[topic] = msg_type
-            qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if topic in LATCHED else DurabilityPolicy.VOLATILE)
-            self.create_subscription(msg_type, topic, lambda data, t=topic, n=type_name: self._on_message(t, n, data),
-                                     qos, raw=True)
+            qos = QoSProfile(
+                depth=200,
+                reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL if topic in LATCHED else DurabilityPolicy.VOLATILE,
+            )
+            self.create_subscription(msg_type, topic, lambda data, t=topic, n=type_name: self._on_message(t, n, data), qos, raw=True)
         self.create_timer(cfg["flush_period"], self.bag.flush, clock=self._steady())
         self.get_logger().info(f"recording to {cfg['output']}")
         print(f"recorder: writing {cfg['output']}", flush=True)
@@ -79,8 +81,10 @@ class Recorder(Node):
 
     def close(self):
         self.bag.close()
-        print(f"recorder: {self.bag.messages} messages on {len(self.counts)} topics in {self.bag.path} "
-              f"({time.strftime('%H:%M:%S')})", flush=True)
+        print(
+            f"recorder: {self.bag.messages} messages on {len(self.counts)} topics in {self.bag.path} ({time.strftime('%H:%M:%S')})",
+            flush=True,
+        )
 
 
 def main(args=None) -> int:

@@ -39,8 +39,7 @@ from .base import Observation
 from .messages import from_point
 
 PARAMS = [
-    Param("controller", "robust", f"control law: {', '.join(CONTROLLERS)}", lambda v: v in CONTROLLERS,
-          " | ".join(CONTROLLERS)),
+    Param("controller", "robust", f"control law: {', '.join(CONTROLLERS)}", lambda v: v in CONTROLLERS, " | ".join(CONTROLLERS)),
     Param("polar_origin", [-2.0, 0.0], "origin of the polar coordinates (x, y), m", lambda v: len(v) == 2, "2 numbers"),
     Param("rate_hz", 10.0, "control rate (the period the laws integrate over)", positive, "> 0"),
     Param("input_timeout", 0.3, "s: older poses or estimates give zero torque", positive, "> 0"),
@@ -76,8 +75,7 @@ class ControllerNode(Node):
         self.create_subscription(PoseStamped, cfg["leader_pose_topic"], lambda m: self._store(self._leader, m), 20)
         self.create_subscription(PoseStamped, cfg["follower_pose_topic"], lambda m: self._store(self._follower, m), 20)
         self.create_subscription(MultiDOFJointTrajectory, "/dmr/reference", lambda m: self._store(self._ref, m), 20)
-        self.create_subscription(TwistWithCovarianceStamped, "/dmr/velocity_estimate",
-                                 lambda m: self._store(self._estimates, m), 20)
+        self.create_subscription(TwistWithCovarianceStamped, "/dmr/velocity_estimate", lambda m: self._store(self._estimates, m), 20)
         self.create_timer(1.0, self._diagnostics)
 
     def _store(self, table, msg):
@@ -119,9 +117,10 @@ class ControllerNode(Node):
                 ref = from_point(ref_msg.points[0], self.law.origin) if ref_msg.points else None
                 if ref is None:
                     raise ValueError("empty reference")
-                obs = Observation((leader.pose.position.x, leader.pose.position.y, quaternion_to_yaw(leader.pose.orientation)),
-                                  (follower.pose.position.x, follower.pose.position.y,
-                                   quaternion_to_yaw(follower.pose.orientation)))
+                obs = Observation(
+                    (leader.pose.position.x, leader.pose.position.y, quaternion_to_yaw(leader.pose.orientation)),
+                    (follower.pose.position.x, follower.pose.position.y, quaternion_to_yaw(follower.pose.orientation)),
+                )
                 values = (*obs.leader, *obs.follower, v, w)
                 if not all(math.isfinite(x) for x in values):
                     raise ValueError("non-finite pose or estimate")
@@ -151,8 +150,7 @@ class ControllerNode(Node):
             level, message = DiagnosticStatus.ERROR, f"zero torque: {self.zero_reason}"
         else:
             level, message = DiagnosticStatus.OK, "controlling"
-        publish_diagnostics(self, self.diag_pub, diagnostic(f"controller: {self.cfg['controller']}", message, level,
-                                                            steps=self.steps))
+        publish_diagnostics(self, self.diag_pub, diagnostic(f"controller: {self.cfg['controller']}", message, level, steps=self.steps))
 
 
 def main(args=None) -> int:

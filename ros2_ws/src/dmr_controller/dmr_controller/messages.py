@@ -53,9 +53,17 @@ def from_point(point: MultiDOFJointTrajectoryPoint, origin) -> RefSample:
     if len(point.transforms) < 2 or len(point.velocities) < 2 or len(point.accelerations) < 1:
         raise ValueError("reference point needs transforms and velocities for leader and follower")
     lead, foll = point.transforms[0], point.transforms[1]
-    values = (lead.translation.x, lead.translation.y, _yaw(lead.rotation), point.velocities[0].linear.x,
-              point.velocities[0].angular.z, point.accelerations[0].linear.x, point.accelerations[0].angular.z,
-              _yaw(foll.rotation), point.velocities[1].angular.z)
+    values = (
+        lead.translation.x,
+        lead.translation.y,
+        _yaw(lead.rotation),
+        point.velocities[0].linear.x,
+        point.velocities[0].angular.z,
+        point.accelerations[0].linear.x,
+        point.accelerations[0].angular.z,
+        _yaw(foll.rotation),
+        point.velocities[1].angular.z,
+    )
     if not all(math.isfinite(v) for v in values):
         raise ValueError("reference point holds a non-finite value")
     t = point.time_from_start.sec + point.time_from_start.nanosec * 1e-9

@@ -35,8 +35,11 @@ from .messages import JOINTS, to_point
 from .trajectory import PlanError, make_trajectory
 
 PARAMS = [
-    Param("trajectory", "{type: line, speed: 0.15, polar_origin: [-2.0, 0.0]}",
-          "the trajectory as a YAML mapping (type, its parameters, polar_origin)"),
+    Param(
+        "trajectory",
+        "{type: line, speed: 0.15, polar_origin: [-2.0, 0.0]}",
+        "the trajectory as a YAML mapping (type, its parameters, polar_origin)",
+    ),
     Param("duration", 40.0, "length of the plan, s", positive, "> 0"),
     Param("rate_hz", 10.0, "reference samples per second", positive, "> 0"),
     Param("h1", 0.05, "nominal joint to leader centre of mass, m (for the follower's desired heading)", non_negative, ">= 0"),
@@ -106,9 +109,17 @@ class TrajectoryPlanner(Node):
 
     def _diagnostics(self):
         started = self.t0 is not None
-        publish_diagnostics(self, self.diag_pub, diagnostic(
-            "trajectory_planner: reference", "publishing" if started else "waiting for /dmr/start",
-            DiagnosticStatus.OK, samples=self.published, **{k: f"{v:.3f}" for k, v in self.margins.items()}))
+        publish_diagnostics(
+            self,
+            self.diag_pub,
+            diagnostic(
+                "trajectory_planner: reference",
+                "publishing" if started else "waiting for /dmr/start",
+                DiagnosticStatus.OK,
+                samples=self.published,
+                **{k: f"{v:.3f}" for k, v in self.margins.items()},
+            ),
+        )
 
 
 def main(args=None) -> int:

@@ -26,7 +26,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Empty
 
-from .model import DMRParams
+from .model import DMRParams, JackknifeError
 from .node_utils import (
     Param,
     build_dataclass,
@@ -44,18 +44,28 @@ from .plant import Plant, PlantEffects
 PARAMS = [
     Param("port", "", "serial port to read commands from; empty: create a pty and link it to pty_link"),
     Param("pty_link", "/tmp/dmr_robot", "path of the link to the pty's slave side, for the bridge to open"),
-    Param("api_mode", "2", "XBee API mode of the link: '1', '2' or 'transparent'", lambda v: v in ("1", "2", "transparent"),
-          "'1', '2' or 'transparent'"),
+    Param(
+        "api_mode",
+        "2",
+        "XBee API mode of the link: '1', '2' or 'transparent'",
+        lambda v: v in ("1", "2", "transparent"),
+        "'1', '2' or 'transparent'",
+    ),
     Param("robot_address", "0x0013A200400A0127", "64-bit XBee address of the simulated leader"),
-    Param("initial_pose", [0.0, 0.0, 0.0, 0.0], "x1, y1, th1, th2 of the robots at the start (m, rad)",
-          lambda v: len(v) == 4 and all(math.isfinite(x) for x in v), "4 finite numbers"),
+    Param(
+        "initial_pose",
+        [0.0, 0.0, 0.0, 0.0],
+        "x1, y1, th1, th2 of the robots at the start (m, rad)",
+        lambda v: len(v) == 4 and all(math.isfinite(x) for x in v),
+        "4 finite numbers",
+    ),
     Param("lockstep", False, "simulated time in lockstep with the graph (publishes /clock)"),
     Param("control_rate_hz", 10.0, "lockstep: the control period is 1/this", positive, "> 0"),
     Param("physics_rate_hz", 100.0, "real time: plant steps per second", positive, "> 0"),
     Param("publish_rate_hz", 100.0, "real time: ground-truth messages per second", positive, "> 0"),
     Param("substep", 0.01, "RK4 sub-step of the plant, s", positive, "> 0"),
-    Param("frame_timeout", 2.0, "lockstep: wall seconds to wait for a command frame before giving up (0 V)", positive,
-          "> 0"),
+    Param("end_time", 0.0, "lockstep: stop advancing once simulated time reaches this (0: never)", lambda v: v >= 0, ">= 0"),
+    Param("frame_timeout", 2.0, "lockstep: wall seconds to wait for a command frame before giving up (0 V)", positive, "> 0"),
     Param("watchdog", 0.5, "firmware watchdog: seconds without a valid frame before the motors stop", positive, "> 0"),
 ]
 
@@ -68,16 +78,21 @@ class DMRSim(Node):
         effects = build_dataclass(PlantEffects, "plant", declare_dataclass(self, "plant", PlantEffects()))
         self.cfg = cfg
         x1, y1, th1, th2 = cfg["initial_pose"]
-        q0 = (x1 - params.h2 * math.cos(th2) - params.h1 * math.cos(th1),
-              y1 - params.h2 * math.sin(th2) - params.h1 * math.sin(th1), th2, th1)
+        q0 = (
+            x1 - params.h2 * math.cos(th2) - params.h1 * math.cos(th1),
+            y1 - params.h2 * math.sin(th2) - params.h1 * math.sin(th1),
+            th2,
+            th1,
+        )
         self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"])
 
         from dmr_xbee_bridge.robot_emulator import PtyPort, RobotEmulator, SerialPort
 
         self.port = SerialPort(cfg["port"]) if cfg["port"] else PtyPort(cfg["pty_link"])
         self.frames = 0
-        self.emulator = RobotEmulator(self.port, cfg["api_mode"], int(str(cfg["robot_address"]), 0), cfg["watchdog"],
-                                      on_event=self._on_frame)
+        self.emulator = RobotEmulator(
+            self.port, cfg["api_mode"], int(str(cfg["robot_address"]), 0), cfg["watchdog"], on_event=self._on_frame
+        )
         self.get_logger().info(f"robot serial port: {self.port.path}")
         print(f"dmr_sim: serial port {self.port.path}", flush=True)  # the launcher waits for this line
 
@@ -116,11 +131,18 @@ class DMRSim(Node):
         self.started = True
 
     # ------------------------------------------------------------------ real time
+    def _advance(self, dt, voltage):
+        try:
+            self.plant.step(dt, voltage)
+        except JackknifeError as exc:  # the simulated robots folded up: the run is over, say so and stop
+            self.get_logger().fatal(f"at t = {self.plant.t:.2f} s: {exc}")
+            raise SystemExit(3) from exc
+
     def _realtime_step(self):
         target = time.monotonic() - self._wall_start
         dt = target - self.plant.t
         if dt > 0:
-            self.plant.step(min(dt, 0.1), self.emulator.applied_voltage)
+            self._advance(min(dt, 0.1), self.emulator.applied_voltage)
 
     # ------------------------------------------------------------------ lockstep
     def _publish_clock(self, t):
@@ -131,6 +153,8 @@ class DMRSim(Node):
         if not self.started:
             return
         t = self.tick * self.period
+        if 0 < self.cfg["end_time"] < t - 1e-9:
+            return  # the run is over: hold, so that every run records the same periods
         frames_before = self.frames
         self._publish_clock(t)
         self._publish_truth(t)
@@ -138,11 +162,13 @@ class DMRSim(Node):
         while self.frames == frames_before:
             self.emulator.poll(0.005)
             if time.monotonic() > deadline:
-                self.get_logger().error(f"no command frame for t = {t:.2f} s within {self.cfg['frame_timeout']} s: "
-                                        "integrating with 0 V", throttle_duration_sec=5.0)
+                self.get_logger().error(
+                    f"no command frame for t = {t:.2f} s within {self.cfg['frame_timeout']} s: integrating with 0 V",
+                    throttle_duration_sec=5.0,
+                )
                 break
         voltage = self.emulator.applied_voltage if self.frames > frames_before else (0.0, 0.0)
-        self.plant.step(self.period, voltage)
+        self._advance(self.period, voltage)
         self.tick += 1
 
     # ------------------------------------------------------------------ output
@@ -154,8 +180,10 @@ class DMRSim(Node):
         v1, w1 = m.leader_velocity(q, z)
         q_dot = m.qdot(q, z)
         v2 = q_dot[0] * math.cos(q[2]) + q_dot[1] * math.sin(q[2])
-        for pub, child, (x, y, yaw), (v, w) in ((self.pub_leader, "leader", (x1, y1, th1), (v1, w1)),
-                                                (self.pub_follower, "follower", (q[0], q[1], q[2]), (v2, q_dot[2]))):
+        for pub, child, (x, y, yaw), (v, w) in (
+            (self.pub_leader, "leader", (x1, y1, th1), (v1, w1)),
+            (self.pub_follower, "follower", (q[0], q[1], q[2]), (v2, q_dot[2])),
+        ):
             msg = Odometry()
             msg.header.stamp = stamp
             msg.header.frame_id = "world"
@@ -169,11 +197,21 @@ class DMRSim(Node):
     def _diagnostics(self):
         hitch = abs(math.remainder(self.plant.q[3] - self.plant.q[2], 2 * math.pi))
         level = DiagnosticStatus.OK if hitch < 1.2 else DiagnosticStatus.WARN
-        publish_diagnostics(self, self.diag_pub, diagnostic(
-            "dmr_sim: plant", "simulating" if self.started or not self.cfg["lockstep"] else "waiting for /dmr/start",
-            level, hardware_id=self.port.path, sim_time=f"{self.plant.t:.2f}", frames=self.frames,
-            watchdog_stops=self.emulator.watchdog_stops, hitch_angle=f"{hitch:.3f}",
-            applied_voltage=str(self.emulator.applied_voltage)))
+        publish_diagnostics(
+            self,
+            self.diag_pub,
+            diagnostic(
+                "dmr_sim: plant",
+                "simulating" if self.started or not self.cfg["lockstep"] else "waiting for /dmr/start",
+                level,
+                hardware_id=self.port.path,
+                sim_time=f"{self.plant.t:.2f}",
+                frames=self.frames,
+                watchdog_stops=self.emulator.watchdog_stops,
+                hitch_angle=f"{hitch:.3f}",
+                applied_voltage=str(self.emulator.applied_voltage),
+            ),
+        )
 
     def close(self):
         self.port.close()

@@ -54,9 +54,19 @@ class ViconSim(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         for name in ("leader", "follower"):
             self.create_subscription(Odometry, f"/dmr/ground_truth/{name}", lambda msg, n=name: self._on_truth(n, msg), 20)
-        self.create_timer(1.0, lambda: publish_diagnostics(self, self.diag_pub, diagnostic(
-            "vicon_sim: mocap", "publishing" if self.published else "no ground truth yet", 0 if self.published else 1,
-            measurements=self.published)))
+        self.create_timer(
+            1.0,
+            lambda: publish_diagnostics(
+                self,
+                self.diag_pub,
+                diagnostic(
+                    "vicon_sim: mocap",
+                    "publishing" if self.published else "no ground truth yet",
+                    0 if self.published else 1,
+                    measurements=self.published,
+                ),
+            ),
+        )
 
     def _on_truth(self, name, msg: Odometry):
         t = stamp_seconds(msg.header.stamp)

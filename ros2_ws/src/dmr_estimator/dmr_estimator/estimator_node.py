@@ -140,8 +140,12 @@ class EstimatorNode(Node):
         msg.header.frame_id = "leader"
         msg.twist.twist.linear.x, msg.twist.twist.angular.z = est.v, est.w
         cov = [0.0] * 36
-        cov[0], cov[5], cov[30], cov[35] = (float(est.covariance[0, 0]), float(est.covariance[0, 1]),
-                                            float(est.covariance[1, 0]), float(est.covariance[1, 1]))
+        cov[0], cov[5], cov[30], cov[35] = (
+            float(est.covariance[0, 0]),
+            float(est.covariance[0, 1]),
+            float(est.covariance[1, 0]),
+            float(est.covariance[1, 1]),
+        )
         msg.twist.covariance = cov
         self.pub.publish(msg)
         self.published += 1
@@ -151,12 +155,22 @@ class EstimatorNode(Node):
         rejected = stats.get("rejected", 0)
         level = DiagnosticStatus.OK if self.published else DiagnosticStatus.WARN
         last = self.filter.last
-        publish_diagnostics(self, self.diag_pub, diagnostic(
-            "estimator: particle filter", "estimating" if self.published else "waiting for poses", level,
-            steps=stats.get("steps", 0), rejected=rejected, resampled=stats.get("resampled", 0),
-            reinitialised=sum(v for k, v in stats.items() if k.startswith("reinitialised")),
-            v=f"{last.v:.4f}" if last else "nan", w=f"{last.w:.4f}" if last else "nan",
-            std_v=f"{math.sqrt(max(last.covariance[0, 0], 0)):.4f}" if last else "nan"))
+        publish_diagnostics(
+            self,
+            self.diag_pub,
+            diagnostic(
+                "estimator: particle filter",
+                "estimating" if self.published else "waiting for poses",
+                level,
+                steps=stats.get("steps", 0),
+                rejected=rejected,
+                resampled=stats.get("resampled", 0),
+                reinitialised=sum(v for k, v in stats.items() if k.startswith("reinitialised")),
+                v=f"{last.v:.4f}" if last else "nan",
+                w=f"{last.w:.4f}" if last else "nan",
+                std_v=f"{math.sqrt(max(last.covariance[0, 0], 0)):.4f}" if last else "nan",
+            ),
+        )
 
 
 def main(args=None) -> int:

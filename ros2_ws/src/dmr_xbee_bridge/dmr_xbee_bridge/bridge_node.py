@@ -8,8 +8,10 @@ Timing: a new torque command goes out at once (unless the previous frame left le
 period ago; then the keep-alive timer carries it); the keep-alive timer, reset on every send,
 repeats the current command `rate_hz` times a second when the controller is quiet.
 
-Safety: a command older than `command_timeout`, a NaN or out-of-range torque, or a missing wheel
-sends 0 V with the motors-enabled flag cleared. At shutdown it sends zero frames before closing.
+Safety: a command older than `command_timeout`, a NaN or out-of-range torque, a missing wheel, or
+a torque of exactly (0, 0) (what the controller sends when it cannot compute) sends 0 V with the
+motors-enabled flag cleared: zero torque through back-EMF compensation would let the robot coast.
+At shutdown it sends zero frames before closing.
 """
 
 from __future__ import annotations
@@ -187,6 +189,11 @@ class XBeeBridge(Node):
             return 0.0, 0.0, False
         if now - self._torque_time > self.cfg["command_timeout"]:
             self._last_reason = f"torque command older than {self.cfg['command_timeout']} s"
+            return 0.0, 0.0, False
+        if self._torque == (0.0, 0.0):
+            # exactly zero is the controller's "stop" (it cannot compute): motors off, not a free-wheeling
+            # robot whose back-EMF we cancel
+            self._last_reason = "the controller commands a stop (zero torque)"
             return 0.0, 0.0, False
         v, w = self._velocity
         if self._velocity_time is None or now - self._velocity_time > self.cfg["estimate_timeout"]:

@@ -1,0 +1,211 @@
+"""The whole graph: real node processes, real topics over Fast DDS, a real pty, MCAP on disk."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dmr_bringup.analysis import bag_metrics, load
+from dmr_bringup.bag import read_messages
+from dmr_bringup.closed_loop import simulate
+from dmr_bringup.recorder import TOPICS
+from dmr_bringup.scenario import load_scenario
+
+DOMAIN = 10 + os.getpid() % 80  # this session's own graph; each launch below adds to it
+
+
+def launch(tmp_path, *args, domain_offset=0, timeout=240):
+    cmd = [
+        sys.executable,
+        "-m",
+        "dmr_bringup.cli",
+        "launch",
+        "sim",
+        "--record",
+        str(tmp_path),
+        "--domain-id",
+        str(DOMAIN + domain_offset),
+        *args,
+    ]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    bags = sorted(Path(tmp_path).glob("*.mcap"))
+    return result, bags
+
+
+def ground_truth_bytes(bag):
+    return [data for topic, _, data, _ in read_messages(bag) if topic == "/dmr/ground_truth/leader"]
+
+
+@pytest.fixture(scope="module")
+def fast_runs(tmp_path_factory):
+    """Two lockstep runs of the same scenario and seed."""
+    out = []
+    for i in range(2):
+        d = tmp_path_factory.mktemp(f"fast{i}")
+        result, bags = launch(d, "--fast", "--duration", "20", domain_offset=i)
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+        out.append((result, bags[0]))
+    return out
+
+
+def test_fast_graph_closes_the_loop_like_the_library(fast_runs):
+    result, bag = fast_runs[0]
+    graph = bag_metrics(bag, transient=10.0)["e_rms"]
+    library = simulate(load_scenario("trial1_sinusoid").with_(duration=20.0)).metrics["e_rms"]
+    for k in ("x", "y", "theta"):
+        assert graph[k] <= 1.3 * library[k] + 0.005, (graph, library)
+    assert graph["x"] < 0.05 and graph["y"] < 0.05
+    assert "e_rms x" in result.stdout and str(bag) in result.stdout
+
+
+def test_bag_holds_every_topic_with_plausible_counts(fast_runs):
+    _, bag = fast_runs[0]
+    counts = {}
+    for topic, type_name, _, _ in read_messages(bag):
+        assert type_name == TOPICS[topic]
+        counts[topic] = counts.get(topic, 0) + 1
+    periodic = [
+        "/vrpn_mocap/leader/pose",
+        "/vrpn_mocap/follower/pose",
+        "/vrpn_mocap/leader/twist",
+        "/dmr/reference",
+        "/dmr/velocity_estimate",
+        "/dmr/wheel_torque_cmd",
+        "/dmr/wheel_voltage_cmd",
+        "/dmr/ground_truth/leader",
+        "/dmr/ground_truth/follower",
+        "/clock",
+    ]
+    for topic in periodic:
+        assert 190 <= counts.get(topic, 0) <= 215, (topic, counts)  # 20 s at 10 Hz
+    assert counts["/dmr/trajectory"] == 1 and counts["/diagnostics"] >= 5
+
+
+def test_fast_mode_is_deterministic(fast_runs):
+    a, b = (ground_truth_bytes(bag) for _, bag in fast_runs)
+    assert len(a) > 150 and a == b
+
+
+def test_bag_opens_with_independent_readers(fast_runs):
+    _, bag = fast_runs[0]
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(bag, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        n = 0
+        for schema, channel, _, decoded in reader.iter_decoded_messages():
+            assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
+            assert "offered_qos_profiles" in channel.metadata
+            if channel.topic == "/dmr/wheel_torque_cmd":
+                assert list(decoded.name) == ["right_wheel", "left_wheel"]
+            n += 1
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([Path(bag)]) as reader:
+        m = 0
+        for connection, _, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            assert connection.msgtype == TOPICS[connection.topic]
+            if connection.topic == "/vrpn_mocap/leader/pose":
+                assert msg.header.frame_id == "world"
+            m += 1
+    assert n == m > 2000
+
+
+def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
+    result, bags = launch(tmp_path, "--duration", "6", domain_offset=2)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    stamps = [t for _, msg in load(bags[0])["/dmr/wheel_voltage_cmd"] for t in [_] if True]
+    times = np.array([t for t, _ in load(bags[0])["/dmr/wheel_voltage_cmd"]])
+    times = times[times > times[-1] - 4.0]  # the last 4 s
+    rate = (len(times) - 1) / (times[-1] - times[0])
+    assert 9.0 <= rate <= 11.0, rate
+    assert stamps
+
+
+def test_killing_the_estimator_stops_the_robot_and_fails_the_launch(tmp_path):
+    cmd = [
+        sys.executable,
+        "-m",
+        "dmr_bringup.cli",
+        "launch",
+        "sim",
+        "--record",
+        str(tmp_path),
+        "--domain-id",
+        str(DOMAIN + 3),
+        "--duration",
+        "30",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out = []
+    deadline = time.monotonic() + 120
+    for line in proc.stdout:
+        out.append(line)
+        if line.startswith("dmr: started"):
+            break
+        assert time.monotonic() < deadline, "".join(out)
+    time.sleep(4.0)
+    pid = subprocess.run(["pgrep", "-f", "dmr_estimator.estimator_node"], capture_output=True, text=True).stdout.split()
+    assert pid, "".join(out)
+    killed_at = time.time()
+    os.kill(int(pid[0]), signal.SIGKILL)
+    rest, _ = proc.communicate(timeout=120)
+    text = "".join(out) + rest
+    assert proc.returncode != 0 and "node estimator died" in text, text[-3000:]
+    bag = sorted(Path(tmp_path).glob("*.mcap"))[0]
+    volts = load(bag)["/dmr/wheel_voltage_cmd"]
+    assert volts[-1][1].effort[0] == 0.0 and volts[-1][1].effort[1] == 0.0  # the bridge sent 0 V
+    assert any(abs(m.effort[0]) > 0.1 for _, m in volts)  # it had been driving
+    assert killed_at  # the bag is readable (load() above read it to the end)
+
+
+def test_sigkill_of_the_recorder_leaves_a_recoverable_bag(tmp_path):
+    cmd = [
+        sys.executable,
+        "-m",
+        "dmr_bringup.cli",
+        "launch",
+        "sim",
+        "--record",
+        str(tmp_path),
+        "--domain-id",
+        str(DOMAIN + 4),
+        "--duration",
+        "30",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    for line in proc.stdout:
+        if line.startswith("dmr: started"):
+            break
+    time.sleep(6.0)
+    pid = subprocess.run(["pgrep", "-f", "dmr_bringup.recorder"], capture_output=True, text=True).stdout.split()
+    os.kill(int(pid[0]), signal.SIGKILL)
+    proc.communicate(timeout=120)
+    assert proc.returncode != 0
+    bag = sorted(Path(tmp_path).glob("*.mcap"))[0]
+    with pytest.raises(ValueError, match="bag recover"):
+        list(read_messages(bag))
+    result = subprocess.run(
+        [sys.executable, "-m", "dmr_bringup.cli", "bag", "recover", str(bag)], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 0, result.stderr
+    recovered = bag.with_name(bag.stem + ".recovered.mcap")
+    poses = [t for topic, _, _, t in read_messages(recovered) if topic == "/vrpn_mocap/leader/pose"]
+    assert len(poses) >= 40  # ~6 s at 10 Hz, less what the last flush held back
+
+
+def test_bad_scenario_stops_before_any_node(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(json.dumps({"trajectory": {"type": "lemniscate", "polar_origin": [-3, 0]}, "duration": 60}))
+    result, bags = launch(tmp_path, "--scenario", str(bad), domain_offset=5, timeout=60)
+    assert result.returncode == 2 and "Assumption 2" in result.stderr
+    assert not bags
