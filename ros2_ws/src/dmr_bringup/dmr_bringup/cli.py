@@ -17,6 +17,10 @@ BENCHMARKS = {
 
 
 def _bench(args) -> int:
+    if args.which == "paper":
+        from .benchmark import main as paper
+
+        return paper(args.rest)
     script = BENCHMARKS[args.which]
     sys.argv = [str(script), *args.rest]
     try:
@@ -73,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     bench = sub.add_parser("bench", help="run a benchmark and print its figures")
-    bench.add_argument("which", choices=sorted(BENCHMARKS))
+    bench.add_argument("which", choices=sorted([*BENCHMARKS, "paper"]))
     bench.add_argument("rest", nargs=argparse.REMAINDER)
     bench.set_defaults(func=_bench)
 
@@ -97,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--duration", type=float)
     simulate.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
     simulate.set_defaults(func=_simulate)
+
+    sub.add_parser("tune", help="search SMC gains by differential evolution (the defaults' procedure)", add_help=False)
 
     sub.add_parser("test", help="run the whole test suite (handled by ./dmr itself)")
     return parser
@@ -125,6 +131,11 @@ def _bag(args) -> int:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["tune"]:  # its own options
+        from .tune import main as tune
+
+        return tune(argv[1:])
     args = build_parser().parse_args(argv)
     return args.func(args)
 

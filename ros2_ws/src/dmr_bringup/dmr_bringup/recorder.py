@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from dmr_dynamics.node_utils import Param, declare_params, positive, run_node
+from dmr_dynamics.node_utils import Param, declare_params, diagnostic, positive, publish_diagnostics, run_node
 
 from .bag import BagWriter, get_message, qos_yaml
 
@@ -62,6 +63,23 @@ class Recorder(Node):
             )
             self.create_subscription(msg_type, topic, lambda data, t=topic, n=type_name: self._on_message(t, n, data), qos, raw=True)
         self.create_timer(cfg["flush_period"], self.bag.flush, clock=self._steady())
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(
+            1.0,
+            lambda: publish_diagnostics(
+                self,
+                self.diag_pub,
+                diagnostic(
+                    "recorder: bag",
+                    f"{self.bag.messages} messages",
+                    DiagnosticStatus.OK,
+                    hardware_id=cfg["output"],
+                    messages=self.bag.messages,
+                    topics=len(self.counts),
+                ),
+            ),
+            clock=self._steady(),
+        )
         self.get_logger().info(f"recording to {cfg['output']}")
         print(f"recorder: writing {cfg['output']}", flush=True)
 

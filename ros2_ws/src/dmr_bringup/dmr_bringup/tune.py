@@ -1,0 +1,65 @@
+"""`./dmr tune`: the procedure behind the default SMC gains (the paper used a genetic algorithm).
+
+scipy's differential evolution over (lambda1, kappa1, lambda3, kappa2, gamma), minimising the
+mean over the three shipped trials of the steady-state position error e_rms x + y plus a small
+penalty on control effort, on the library closed loop with the particle filter, the paper's
+noise, 10 Hz and +-5 V. A diverging candidate (jack-knife) scores a large cost. It prints the
+best gains; the defaults in dmr_controller/smc.py came from a run of this search (and a
+coarser grid before it) and were rounded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+from scipy.optimize import differential_evolution
+
+from .closed_loop import simulate
+from .scenario import load_scenario
+
+TRIALS = ("trial1_sinusoid", "trial2_lane_change", "trial3_waypoints")
+BOUNDS = [(0.5, 5.0), (0.5, 6.0), (1.0, 10.0), (1.0, 8.0), (2.0, 60.0)]  # lambda1, kappa1, lambda3, kappa2, gamma
+
+
+def cost(x, controller="smc", duration=30.0):
+    l1, k1, l3, k2, gamma = x
+    params = {"lambdas": (l1, 0.2, l3, 0.2), "kappa": (k1, k2), "gamma": gamma}
+    total = 0.0
+    for name in TRIALS:
+        try:
+            m = simulate(load_scenario(name).with_(controller=controller, controller_params=params, duration=duration)).metrics
+        except ValueError:  # JackknifeError: the candidate folded the robots up
+            return 10.0
+        e = m["e_rms_steady"]
+        total += e["x"] + e["y"] + 0.002 * (m["voltage_std"]["right"] + m["voltage_std"]["left"])
+    return total / len(TRIALS)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="dmr tune", description=__doc__)
+    parser.add_argument("--generations", type=int, default=8)
+    parser.add_argument("--popsize", type=int, default=6)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args(argv)
+    result = differential_evolution(
+        cost,
+        BOUNDS,
+        maxiter=args.generations,
+        popsize=args.popsize,
+        seed=args.seed,
+        workers=args.workers,
+        updating="deferred",
+        polish=False,
+        disp=True,
+    )
+    names = ("lambda1", "kappa1", "lambda3", "kappa2", "gamma")
+    print("best:", ", ".join(f"{n} = {v:.3g}" for n, v in zip(names, result.x)), f"cost {result.fun * 100:.3f} cm")
+    print("defaults:", f"cost {cost(np.array([2.0, 2.0, 6.0, 5.0, 30.0])) * 100:.3f} cm")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
