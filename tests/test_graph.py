@@ -14,28 +14,38 @@ import pytest
 from dmr_bringup.analysis import bag_metrics, load
 from dmr_bringup.bag import read_messages
 from dmr_bringup.closed_loop import simulate
-from dmr_bringup.recorder import TOPICS
+from dmr_bringup.recorder import PERIODIC_TOPICS, TOPICS
 from dmr_bringup.scenario import load_scenario
 
 DOMAIN = 10 + os.getpid() % 80  # this session's own graph; each launch below adds to it
 
 
+def launch_cmd(tmp_path, domain_offset, *args):
+    return [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--record", str(tmp_path), "--domain-id",
+            str(DOMAIN + domain_offset), *args]  # fmt: skip
+
+
 def launch(tmp_path, *args, domain_offset=0, timeout=240):
-    cmd = [
-        sys.executable,
-        "-m",
-        "dmr_bringup.cli",
-        "launch",
-        "sim",
-        "--record",
-        str(tmp_path),
-        "--domain-id",
-        str(DOMAIN + domain_offset),
-        *args,
-    ]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    bags = sorted(Path(tmp_path).glob("*.mcap"))
-    return result, bags
+    result = subprocess.run(launch_cmd(tmp_path, domain_offset, *args), capture_output=True, text=True, timeout=timeout)
+    return result, sorted(Path(tmp_path).glob("*.mcap"))
+
+
+def kill_mid_run(tmp_path, domain_offset, module, after):
+    """Start a 30 s launch, SIGKILL the node running `module` `after` seconds in; (exit code, output, bag)."""
+    proc = subprocess.Popen(
+        launch_cmd(tmp_path, domain_offset, "--duration", "30"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    out = []
+    for line in proc.stdout:
+        out.append(line)
+        if line.startswith("dmr: started"):
+            break
+    time.sleep(after)
+    pid = subprocess.run(["pgrep", "-f", module], capture_output=True, text=True).stdout.split()
+    assert pid, "".join(out)
+    os.kill(int(pid[0]), signal.SIGKILL)
+    rest, _ = proc.communicate(timeout=120)
+    return proc.returncode, "".join(out) + rest, sorted(Path(tmp_path).glob("*.mcap"))[0]
 
 
 def ground_truth_bytes(bag):
@@ -70,19 +80,7 @@ def test_bag_holds_every_topic_with_plausible_counts(fast_runs):
     for topic, type_name, _, _ in read_messages(bag):
         assert type_name == TOPICS[topic]
         counts[topic] = counts.get(topic, 0) + 1
-    periodic = [
-        "/vrpn_mocap/leader/pose",
-        "/vrpn_mocap/follower/pose",
-        "/vrpn_mocap/leader/twist",
-        "/dmr/reference",
-        "/dmr/velocity_estimate",
-        "/dmr/wheel_torque_cmd",
-        "/dmr/wheel_voltage_cmd",
-        "/dmr/ground_truth/leader",
-        "/dmr/ground_truth/follower",
-        "/clock",
-    ]
-    for topic in periodic:
+    for topic in PERIODIC_TOPICS:
         assert 190 <= counts.get(topic, 0) <= 215, (topic, counts)  # 20 s at 10 Hz
     assert counts["/dmr/trajectory"] == 1 and counts["/diagnostics"] >= 5
 
@@ -123,75 +121,23 @@ def test_bag_opens_with_independent_readers(fast_runs):
 def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
     result, bags = launch(tmp_path, "--duration", "6", domain_offset=2)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    stamps = [t for _, msg in load(bags[0])["/dmr/wheel_voltage_cmd"] for t in [_] if True]
     times = np.array([t for t, _ in load(bags[0])["/dmr/wheel_voltage_cmd"]])
     times = times[times > times[-1] - 4.0]  # the last 4 s
     rate = (len(times) - 1) / (times[-1] - times[0])
     assert 9.0 <= rate <= 11.0, rate
-    assert stamps
 
 
 def test_killing_the_estimator_stops_the_robot_and_fails_the_launch(tmp_path):
-    cmd = [
-        sys.executable,
-        "-m",
-        "dmr_bringup.cli",
-        "launch",
-        "sim",
-        "--record",
-        str(tmp_path),
-        "--domain-id",
-        str(DOMAIN + 3),
-        "--duration",
-        "30",
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    out = []
-    deadline = time.monotonic() + 120
-    for line in proc.stdout:
-        out.append(line)
-        if line.startswith("dmr: started"):
-            break
-        assert time.monotonic() < deadline, "".join(out)
-    time.sleep(4.0)
-    pid = subprocess.run(["pgrep", "-f", "dmr_estimator.estimator_node"], capture_output=True, text=True).stdout.split()
-    assert pid, "".join(out)
-    killed_at = time.time()
-    os.kill(int(pid[0]), signal.SIGKILL)
-    rest, _ = proc.communicate(timeout=120)
-    text = "".join(out) + rest
-    assert proc.returncode != 0 and "node estimator died" in text, text[-3000:]
-    bag = sorted(Path(tmp_path).glob("*.mcap"))[0]
-    volts = load(bag)["/dmr/wheel_voltage_cmd"]
+    code, text, bag = kill_mid_run(tmp_path, 3, "dmr_estimator.estimator_node", after=4.0)
+    assert code != 0 and "node estimator died" in text, text[-3000:]
+    volts = load(bag)["/dmr/wheel_voltage_cmd"]  # the bag is readable to the end
     assert volts[-1][1].effort[0] == 0.0 and volts[-1][1].effort[1] == 0.0  # the bridge sent 0 V
     assert any(abs(m.effort[0]) > 0.1 for _, m in volts)  # it had been driving
-    assert killed_at  # the bag is readable (load() above read it to the end)
 
 
 def test_sigkill_of_the_recorder_leaves_a_recoverable_bag(tmp_path):
-    cmd = [
-        sys.executable,
-        "-m",
-        "dmr_bringup.cli",
-        "launch",
-        "sim",
-        "--record",
-        str(tmp_path),
-        "--domain-id",
-        str(DOMAIN + 4),
-        "--duration",
-        "30",
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    for line in proc.stdout:
-        if line.startswith("dmr: started"):
-            break
-    time.sleep(6.0)
-    pid = subprocess.run(["pgrep", "-f", "dmr_bringup.recorder"], capture_output=True, text=True).stdout.split()
-    os.kill(int(pid[0]), signal.SIGKILL)
-    proc.communicate(timeout=120)
-    assert proc.returncode != 0
-    bag = sorted(Path(tmp_path).glob("*.mcap"))[0]
+    code, _, bag = kill_mid_run(tmp_path, 4, "dmr_bringup.recorder", after=6.0)
+    assert code != 0
     with pytest.raises(ValueError, match="bag recover"):
         list(read_messages(bag))
     result = subprocess.run(
@@ -209,3 +155,28 @@ def test_bad_scenario_stops_before_any_node(tmp_path):
     result, bags = launch(tmp_path, "--scenario", str(bad), domain_offset=5, timeout=60)
     assert result.returncode == 2 and "Assumption 2" in result.stderr
     assert not bags
+
+
+def test_report_of_a_bag_and_of_one_without_ground_truth(fast_runs, tmp_path):
+    from dmr_bringup.bag import BagWriter
+    from dmr_bringup.report import report
+
+    _, bag = fast_runs[0]
+    full = report(bag, tmp_path / "full")
+    assert len(full["figures"]) == 6
+    for name in full["figures"]:
+        assert (tmp_path / "full" / name).stat().st_size > 10_000
+    assert full["metrics"]["e_rms"] == bag_metrics(bag)["e_rms"]
+    assert "estimation_rmse" in full["metrics"]
+    # as a hardware run records it: no ground truth
+    stripped = tmp_path / "hardware.mcap"
+    writer = BagWriter(stripped)
+    for topic, type_name, data, log_time in read_messages(bag):
+        if not topic.startswith("/dmr/ground_truth"):
+            writer.add_topic(topic, type_name)
+            writer.write(topic, data, log_time)
+    writer.close()
+    bare = report(stripped, tmp_path / "bare")
+    assert bare["metrics"]["e_rms"]["x"] > 0 and bare["metrics"]["voltage_std"]["right"] > 0
+    assert "estimation_rmse" not in bare["metrics"] and "voltages.png" in bare["figures"]
+    assert (tmp_path / "bare" / "report.md").read_text().count("![") == len(bare["figures"])

@@ -20,23 +20,8 @@ def commands(path):
 
 
 def launch_hardware(tmp_path, port, *extra, env=None):
-    cmd = [
-        sys.executable,
-        "-m",
-        "dmr_bringup.cli",
-        "launch",
-        "hardware",
-        "--port",
-        str(port),
-        "--yes",
-        "--duration",
-        "4",
-        "--record",
-        str(tmp_path),
-        "--pose-timeout",
-        "20",
-        *extra,
-    ]
+    cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "hardware", "--port", str(port), "--yes",
+           "--record", str(tmp_path), *extra]  # fmt: skip
     return subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)
 
 
@@ -62,7 +47,7 @@ def test_hardware_mode_drives_a_robot_on_a_serial_port(tmp_path, spawn, wait_for
     thread.start()
     try:
         env = {**os.environ, "ROS_DOMAIN_ID": os.environ["ROS_DOMAIN_ID"]}
-        result = launch_hardware(tmp_path, link, env=env)
+        result = launch_hardware(tmp_path, link, "--duration", "4", "--pose-timeout", "20", env=env)
     finally:
         stop.set()
         thread.join()
@@ -84,28 +69,7 @@ def test_hardware_mode_refuses_to_start_without_poses(tmp_path, spawn, wait_for)
     spawn("dmr_xbee_bridge.robot_emulator", "--create-pty", link)
     assert wait_for(link.exists, 10)
     env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN)}
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "dmr_bringup.cli",
-            "launch",
-            "hardware",
-            "--port",
-            str(link),
-            "--yes",
-            "--record",
-            str(tmp_path),
-            "--pose-timeout",
-            "3",
-            "--follower-pose-topic",
-            "/mocap/trailer",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=180,
-        env=env,
-    )
+    result = launch_hardware(tmp_path, link, "--pose-timeout", "3", "--follower-pose-topic", "/mocap/trailer", env=env)
     assert result.returncode == 1
     assert "no pose on /vrpn_mocap/leader/pose, /mocap/trailer" in result.stderr
 

@@ -17,18 +17,7 @@ import numpy as np
 
 from dmr_bringup.analysis import load
 from dmr_bringup.bag import read_messages
-
-PERIODIC = [
-    "/vrpn_mocap/leader/pose",
-    "/vrpn_mocap/follower/pose",
-    "/vrpn_mocap/leader/twist",
-    "/dmr/reference",
-    "/dmr/velocity_estimate",
-    "/dmr/wheel_torque_cmd",
-    "/dmr/wheel_voltage_cmd",
-    "/dmr/ground_truth/leader",
-    "/clock",
-]
+from dmr_bringup.recorder import PERIODIC_TOPICS
 
 
 def launch(out, *args):
@@ -48,7 +37,7 @@ def main(argv=None):
         for topic, _, _, _ in read_messages(bag):
             counts[topic] = counts.get(topic, 0) + 1
         expected = 601
-        drops = {t: expected - counts.get(t, 0) for t in PERIODIC}
+        drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
         print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
 
         wall, bag = launch(Path(tmp) / "rt", "--duration", "20")

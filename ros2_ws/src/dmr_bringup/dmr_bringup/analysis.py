@@ -68,6 +68,10 @@ def series(path) -> dict:
         v1 = truth.twist.twist.linear.x if hasattr(truth, "twist") else math.nan
         w1 = truth.twist.twist.angular.z if hasattr(truth, "twist") else math.nan
         u = list(volt.effort) if volt is not None and len(volt.effort) == 2 else [0.0, 0.0]
+        foll = _at(msgs.get("/dmr/ground_truth/follower", []) or msgs.get("/vrpn_mocap/follower/pose", []), t)
+        fpose = None if foll is None else (foll.pose.pose if hasattr(foll.pose, "pose") else foll.pose)
+        cov = est.twist.covariance if est else [math.nan] * 36
+        x2_d, y2_d = p.transforms[1].translation.x, p.transforms[1].translation.y
         rows.append(
             (
                 p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
@@ -85,19 +89,49 @@ def series(path) -> dict:
                 meas.twist.angular.z if meas else math.nan,
                 u[0],
                 u[1],
+                fpose.position.x if fpose else math.nan,
+                fpose.position.y if fpose else math.nan,
+                x2_d,
+                y2_d,
+                cov[0],
+                cov[5],
+                cov[35],
             )
         )
     if not rows:
         raise ValueError(f"{path}: no reference could be matched with a pose")
-    keys = ("t", "x", "y", "th1", "x_d", "y_d", "th1_d", "v1", "w1", "v_est", "w_est", "v_meas", "w_meas", "u_r", "u_l")
+    keys = (
+        "t",
+        "x",
+        "y",
+        "th1",
+        "x_d",
+        "y_d",
+        "th1_d",
+        "v1",
+        "w1",
+        "v_est",
+        "w_est",
+        "v_meas",
+        "w_meas",
+        "u_r",
+        "u_l",
+        "x2",
+        "y2",
+        "x2_d",
+        "y2_d",
+        "cov_vv",
+        "cov_vw",
+        "cov_ww",
+    )
     arr = np.array(rows, dtype=float)
     rec = {k: arr[:, i] for i, k in enumerate(keys)}
     rec["saturated"] = (np.abs(rec["u_r"]) >= 4.999) | (np.abs(rec["u_l"]) >= 4.999)
     return rec
 
 
-def bag_metrics(path, transient=10.0) -> dict:
-    rec = series(path)
+def bag_metrics(path, transient=10.0, rec=None) -> dict:
+    rec = series(path) if rec is None else rec
     has_truth = np.all(np.isfinite(rec["v1"]))
     has_est = has_truth and np.all(np.isfinite(rec["v_est"])) and np.all(np.isfinite(rec["v_meas"]))
     metrics = compute_metrics(

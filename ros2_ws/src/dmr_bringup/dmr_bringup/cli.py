@@ -103,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.set_defaults(func=_simulate)
 
     sub.add_parser("tune", help="search SMC gains by differential evolution (the defaults' procedure)", add_help=False)
+    sub.add_parser("report", help="metrics, figures and a Markdown summary of a bag", add_help=False)
 
     sub.add_parser("test", help="run the whole test suite (handled by ./dmr itself)")
     return parser
@@ -136,6 +137,10 @@ def main(argv=None) -> int:
         from .tune import main as tune
 
         return tune(argv[1:])
+    if argv[:1] == ["report"]:
+        from .report import main as report
+
+        return report(argv[1:])
     args = build_parser().parse_args(argv)
     return args.func(args)
 

@@ -35,6 +35,8 @@ TOPICS = {
     "/dmr/start": "std_msgs/msg/Empty",
 }
 LATCHED = {"/dmr/trajectory", "/dmr/start"}
+# once per control period in a lockstep run (the rest: once, or at 1 Hz)
+PERIODIC_TOPICS = [t for t in TOPICS if t not in LATCHED | {"/diagnostics"}]
 
 PARAMS = [
     Param("output", "dmr.mcap", "path of the MCAP file to write"),

@@ -1,11 +1,14 @@
 """`./dmr tune`: the procedure behind the default SMC gains (the paper used a genetic algorithm).
 
-scipy's differential evolution over (lambda1, kappa1, lambda3, kappa2, gamma), minimising the
-mean over the three shipped trials of the steady-state position error e_rms x + y plus a small
-penalty on control effort, on the library closed loop with the particle filter, the paper's
-noise, 10 Hz and +-5 V. A diverging candidate (jack-knife) scores a large cost. It prints the
-best gains; the defaults in dmr_controller/smc.py came from a run of this search (and a
-coarser grid before it) and were rounded.
+scipy's differential evolution over (lambda1, kappa1, lambda3, kappa2, gamma) of the default
+`robust` controller, minimising the mean over the three shipped trials, each on the paper's
+idealised plant and on a robot unlike its model (Coulomb friction, a deadband, 50 ms delay, a
+heavier follower: gains tuned on the idealised plant alone turn out fragile), of the
+steady-state position error e_rms x + y plus a small penalty on control effort, on the library
+closed loop with the particle filter, the paper's noise, 10 Hz and +-5 V. A diverging candidate
+(jack-knife) scores a large cost. It prints the
+best gains; the defaults in dmr_controller/smc.py are the rounded result of
+`./dmr tune --generations 6 --popsize 5`.
 """
 
 from __future__ import annotations
@@ -23,18 +26,24 @@ TRIALS = ("trial1_sinusoid", "trial2_lane_change", "trial3_waypoints")
 BOUNDS = [(0.5, 5.0), (0.5, 6.0), (1.0, 10.0), (1.0, 8.0), (2.0, 60.0)]  # lambda1, kappa1, lambda3, kappa2, gamma
 
 
-def cost(x, controller="smc", duration=30.0):
+REAL_ROBOT = {"coulomb_friction": 0.006, "motor_deadband": 0.5, "actuation_delay": 0.05, "m2": 0.8}
+
+
+def cost(x, controller="robust", duration=30.0):
     l1, k1, l3, k2, gamma = x
     params = {"lambdas": (l1, 0.2, l3, 0.2), "kappa": (k1, k2), "gamma": gamma}
-    total = 0.0
+    total, n = 0.0, 0
     for name in TRIALS:
-        try:
-            m = simulate(load_scenario(name).with_(controller=controller, controller_params=params, duration=duration)).metrics
-        except ValueError:  # JackknifeError: the candidate folded the robots up
-            return 10.0
-        e = m["e_rms_steady"]
-        total += e["x"] + e["y"] + 0.002 * (m["voltage_std"]["right"] + m["voltage_std"]["left"])
-    return total / len(TRIALS)
+        for plant in ({}, REAL_ROBOT):
+            scenario = load_scenario(name).with_(controller=controller, controller_params=params, duration=duration, plant=plant)
+            try:
+                m = simulate(scenario).metrics
+            except ValueError:  # JackknifeError: the candidate folded the robots up
+                return 10.0
+            e = m["e_rms_steady"]
+            total += e["x"] + e["y"] + 0.002 * (m["voltage_std"]["right"] + m["voltage_std"]["left"])
+            n += 1
+    return total / n
 
 
 def main(argv=None) -> int:
@@ -57,7 +66,11 @@ def main(argv=None) -> int:
     )
     names = ("lambda1", "kappa1", "lambda3", "kappa2", "gamma")
     print("best:", ", ".join(f"{n} = {v:.3g}" for n, v in zip(names, result.x)), f"cost {result.fun * 100:.3f} cm")
-    print("defaults:", f"cost {cost(np.array([2.0, 2.0, 6.0, 5.0, 30.0])) * 100:.3f} cm")
+    from dmr_controller.smc import PRESETS
+
+    d = PRESETS["smc"]
+    x = np.array([d.lambdas[0], d.kappa[0], d.lambdas[2], d.kappa[1], d.gamma])
+    print("defaults:", ", ".join(f"{n} = {v:.3g}" for n, v in zip(names, x)), f"cost {cost(x) * 100:.3f} cm")
     return 0
 
 

@@ -268,15 +268,8 @@ class ParticleFilter:
         z[~good] = 0.0
         predicted_pose[~good] = pose
         v, w = z[:, 0] / c, z[:, 1]
-        logw = np.log(np.maximum(self.weights, 1e-300))
-        if measured is not None:
-            logw = logw - 0.5 * (((measured[0] - v) / cfg.sigma_v) ** 2 + ((measured[1] - w) / cfg.sigma_w) ** 2)
-        if cfg.pose_likelihood:
-            sp, sh = math.sqrt(2) * cfg.sigma_position, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
-            d = predicted_pose - pose
-            # the leader's own pose only: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1 hold whatever
-            # the hitch parameters are, while th2 would carry the model's error in h1
-            logw = logw - 0.5 * ((d[:, 0] ** 2 + d[:, 1] ** 2) / sp**2 + _wrap(d[:, 2]) ** 2 / sh**2)
+        with np.errstate(all="ignore"):  # lost particles are masked out below
+            logw = self._log_likelihood(predicted_pose, pose, v, w, measured)
         logw = np.where(good, logw, -np.inf)
         if not good.any():
             logw[:] = np.nan  # nothing left: recover below
@@ -287,7 +280,24 @@ class ParticleFilter:
             self.stats["recovered: weights collapsed"] += 1
             self._initialise(pose, measured)
             return
-        weights /= total
+        self._finish_step(z, weights, pose, c, n)
+
+    def _log_likelihood(self, predicted_pose, pose, v, w, measured):
+        cfg = self.config
+        logw = np.log(np.maximum(self.weights, 1e-300))
+        if measured is not None:
+            logw = logw - 0.5 * (((measured[0] - v) / cfg.sigma_v) ** 2 + ((measured[1] - w) / cfg.sigma_w) ** 2)
+        if cfg.pose_likelihood:
+            sp, sh = math.sqrt(2) * cfg.sigma_position, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
+            d = predicted_pose - pose
+            # the leader's own pose only: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1 hold whatever
+            # the hitch parameters are, while th2 would carry the model's error in h1
+            logw = logw - 0.5 * ((d[:, 0] ** 2 + d[:, 1] ** 2) / sp**2 + _wrap(d[:, 2]) ** 2 / sh**2)
+        return logw
+
+    def _finish_step(self, z, weights, pose, c, n):
+        cfg = self.config
+        weights /= weights.sum()
         # z is carried to the new pose: the same (v1, w1) at the new hitch angle
         c_new = math.cos(pose[2] - pose[3])
         z[:, 0] *= c_new / c
