@@ -69,10 +69,12 @@ COUPLINGS = ("signed", "paper")
 
 @dataclass(frozen=True)
 class SMCConfig:
-    lambdas: tuple = (2.0, 0.2, 6.0, 0.2)  # lambda1..lambda4
-    kappa: tuple = (2.0, 5.0)
+    # tuned for 10 Hz and +-5 V by `./dmr tune` (differential evolution, idealised and realistic
+    # plants, shipped trials; cost 0.78 cm against 0.99 cm for the hand-tuned (2, 2, 6, 5, 30)), rounded
+    lambdas: tuple = (3.5, 0.2, 6.0, 0.2)  # lambda1..lambda4
+    kappa: tuple = (3.3, 5.5)
     zeta: tuple = (0.05, 0.1)
-    gamma: float = 30.0  # rad/(s m) with the signed coupling; Table II's 400 with the printed one
+    gamma: float = 34.0  # rad/(s m) with the signed coupling; Table II's 400 with the printed one
     coupling: str = "signed"
     boundary_layer: tuple = (0.1, 0.2)  # of sat(s / phi); 0 means sgn
     integral_limit: tuple = (0.5, 0.5)  # |int e_rho| in m s, |int e_th1| in rad s (anti-windup)
