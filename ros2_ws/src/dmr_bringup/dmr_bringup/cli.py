@@ -104,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("tune", help="search SMC gains by differential evolution (the defaults' procedure)", add_help=False)
     sub.add_parser("report", help="metrics, figures and a Markdown summary of a bag", add_help=False)
+    sub.add_parser("replay", help="republish a bag with its original timing (ros2 bag play)", add_help=False)
 
     sub.add_parser("test", help="run the whole test suite (handled by ./dmr itself)")
     return parser
@@ -137,6 +138,10 @@ def main(argv=None) -> int:
         from .tune import main as tune
 
         return tune(argv[1:])
+    if argv[:1] == ["replay"]:
+        from .replay import main as replay
+
+        return replay(argv[1:])
     if argv[:1] == ["report"]:
         from .report import main as report
 

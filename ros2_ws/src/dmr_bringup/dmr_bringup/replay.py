@@ -1,0 +1,190 @@
+"""`./dmr replay BAG`: republish a recorded bag with its original timing, as `ros2 bag play` does.
+
+Messages go out serialized as recorded (no decode, no re-encode), paced by their log times
+divided by --rate. --clock publishes /clock from bag time (the recorded /clock is then not
+replayed), so nodes with use_sim_time follow the bag. The space bar pauses and resumes when
+attached to a terminal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import sys
+import termios
+import threading
+import time
+import tty
+
+from .bag import get_message, read_messages
+
+LATCHED = {"/dmr/trajectory", "/dmr/start"}
+
+
+def _parse_remaps(items):
+    remaps = {}
+    for item in items or []:
+        if ":=" not in item:
+            raise ValueError(f"--remap needs FROM:=TO, got {item!r}")
+        src, dst = item.split(":=", 1)
+        remaps[src] = dst
+    return remaps
+
+
+def load_plan(path, topics=None, exclude=(), start_offset=0.0, duration=None):
+    """[(log_time ns, topic, type, data)] in log-time order, filtered; ValueError with a clear reason."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            profile = make_reader(f).get_header().profile
+    except Exception as exc:
+        raise ValueError(f"{path}: not an MCAP file ({exc})") from exc
+    if profile != "ros2":
+        raise ValueError(f"{path}: MCAP profile {profile!r}, not 'ros2': not a rosbag2 recording")
+    items = list(read_messages(path))
+    if not items:
+        raise ValueError(f"{path}: the bag holds no messages")
+    available = sorted({t for t, *_ in items})
+    if topics:
+        missing = sorted(set(topics) - set(available))
+        if missing:
+            raise ValueError(f"{path}: no topic {', '.join(missing)} in the bag; it has {', '.join(available)}")
+    t0 = items[0][3]
+    start = t0 + int(start_offset * 1e9)
+    end = start + int(duration * 1e9) if duration else None
+    return [
+        (log, topic, type_name, data)
+        for topic, type_name, data, log in items
+        if (not topics or topic in topics) and topic not in exclude and log >= start and (end is None or log <= end)
+    ]
+
+
+class Keyboard:
+    """Space toggles pause (only when stdin is a terminal)."""
+
+    def __init__(self):
+        self.paused = threading.Event()
+        self._old = None
+        if sys.stdin.isatty():
+            self._old = termios.tcgetattr(sys.stdin)
+            tty.setcbreak(sys.stdin.fileno())
+            threading.Thread(target=self._read, daemon=True).start()
+            print("dmr replay: space pauses and resumes", file=sys.stderr)
+
+    def _read(self):
+        while True:
+            ready, _, _ = select.select([sys.stdin], [], [], 0.2)
+            if ready and os.read(sys.stdin.fileno(), 1) == b" ":
+                if self.paused.is_set():
+                    self.paused.clear()
+                else:
+                    self.paused.set()
+                print("dmr replay: paused" if self.paused.is_set() else "dmr replay: resumed", file=sys.stderr)
+
+    def restore(self):
+        if self._old is not None:
+            termios.tcsetattr(sys.stdin, termios.TCSADRAIN, self._old)
+
+
+def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, ready_wait=1.0):
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from rosgraph_msgs.msg import Clock
+
+    remaps = remaps or {}
+    rclpy.init()
+    node = rclpy.create_node(node_name or f"dmr_replay_{os.getpid()}")
+    publishers = {}
+    for _, topic, type_name, _ in plan:
+        if topic not in publishers:
+            qos = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL if topic in LATCHED else DurabilityPolicy.VOLATILE)
+            publishers[topic] = node.create_publisher(get_message(type_name), remaps.get(topic, topic), qos)
+    clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
+    keyboard = Keyboard()
+    sent = 0
+    try:
+        time.sleep(ready_wait)  # let subscribers discover the publishers before the first message
+        while True:
+            t_bag0 = plan[0][0]
+            t_wall0 = time.monotonic()
+            paused_for = 0.0
+            for log, topic, _, data in plan:
+                due = t_wall0 + paused_for + (log - t_bag0) * 1e-9 / rate
+                while True:
+                    if keyboard.paused.is_set():
+                        start = time.monotonic()
+                        while keyboard.paused.is_set():
+                            time.sleep(0.05)
+                        paused_for += time.monotonic() - start
+                        due = t_wall0 + paused_for + (log - t_bag0) * 1e-9 / rate
+                    wait = due - time.monotonic()
+                    if wait <= 0:
+                        break
+                    if clock_pub is not None and wait > 0.02:  # keep /clock moving while waiting
+                        now_bag = t_bag0 + int((time.monotonic() - t_wall0 - paused_for) * rate * 1e9)
+                        clock_pub.publish(Clock(clock=_stamp(now_bag)))
+                    time.sleep(min(wait, 0.01))
+                if clock_pub is not None:
+                    clock_pub.publish(Clock(clock=_stamp(log)))
+                publishers[topic].publish(bytes(data))
+                sent += 1
+            if not loop:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        keyboard.restore()
+        time.sleep(0.2)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return sent
+
+
+def _stamp(ns):
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def add_arguments(parser):
+    parser.add_argument("bag")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    parser.add_argument("--clock", action="store_true", help="publish /clock from bag time")
+    parser.add_argument("--topics", nargs="+", help="only these topics")
+    parser.add_argument("--exclude-topics", nargs="+", default=[], help="not these topics")
+    parser.add_argument("--start-offset", type=float, default=0.0, help="seconds into the bag to start")
+    parser.add_argument("--duration", type=float, help="seconds of the bag to play")
+    parser.add_argument("--loop", action="store_true")
+    parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish FROM under the name TO")
+    parser.add_argument("--domain-id", type=int)
+    parser.add_argument("--delay", type=float, default=1.0, help="seconds to wait for subscribers before playing")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="dmr replay", description=__doc__)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    if not args.rate > 0:
+        parser.error("--rate must be > 0")
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    try:
+        remaps = _parse_remaps(args.remap)
+        exclude = set(args.exclude_topics) | ({"/clock"} if args.clock else set())
+        plan = load_plan(args.bag, args.topics, exclude, args.start_offset, args.duration)
+    except (OSError, ValueError) as exc:
+        print(f"dmr replay: {exc}", file=sys.stderr)
+        return 2
+    if not plan:
+        print("dmr replay: nothing to play in that window of the bag", file=sys.stderr)
+        return 2
+    sent = play(plan, args.rate, args.clock, args.loop, remaps, ready_wait=max(args.delay, 0.0))
+    print(f"dmr replay: {sent} messages")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
