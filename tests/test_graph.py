@@ -180,3 +180,61 @@ def test_report_of_a_bag_and_of_one_without_ground_truth(fast_runs, tmp_path):
     assert bare["metrics"]["e_rms"]["x"] > 0 and bare["metrics"]["voltage_std"]["right"] > 0
     assert "estimation_rmse" not in bare["metrics"] and "voltages.png" in bare["figures"]
     assert (tmp_path / "bare" / "report.md").read_text().count("![") == len(bare["figures"])
+
+
+def test_replay_into_a_fresh_estimator_reproduces_the_estimates(fast_runs):
+    _, bag = fast_runs[0]
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dmr_bringup.cli",
+            "launch",
+            "replay",
+            str(bag),
+            "--nodes",
+            "estimator",
+            "--rate",
+            "4",
+            "--domain-id",
+            str(DOMAIN + 6),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    new = sorted(bag.parent.glob("*.replay_estimator_*.mcap"))[-1]
+
+    def estimates(path):
+        return {
+            round(t, 3): (m.twist.twist.linear.x, m.twist.twist.angular.z, tuple(m.twist.covariance))
+            for t, m in load(path)["/dmr/velocity_estimate"]
+        }
+
+    old, again = estimates(bag), estimates(new)
+    assert len(again) >= len(old) - 1 and len(old) > 150
+    assert all(again[k] == old[k] for k in again if k in old)  # bit for bit, same seed, same inputs
+    assert {t for t, *_ in read_messages(new)} == {"/dmr/velocity_estimate"}
+
+
+def test_launch_replay_needs_a_dmr_bag(tmp_path, fast_runs):
+    from dmr_bringup.bag import BagWriter
+
+    plain = tmp_path / "plain.mcap"
+    BagWriter(plain).close()
+    result = subprocess.run(
+        [sys.executable, "-m", "dmr_bringup.cli", "launch", "replay", str(plain), "--nodes", "estimator"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2 and "no run configuration" in result.stderr
+    _, bag = fast_runs[0]
+    result = subprocess.run(
+        [sys.executable, "-m", "dmr_bringup.cli", "launch", "replay", str(bag), "--nodes", "planner"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2 and "--nodes takes" in result.stderr

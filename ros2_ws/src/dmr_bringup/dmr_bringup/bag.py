@@ -141,6 +141,9 @@ class BagWriter:
         )
         self.messages += 1
 
+    def add_metadata(self, name: str, data: dict):
+        self._writer.add_metadata(name, data)
+
     def flush(self):
         self._writer.flush()
 
@@ -181,6 +184,14 @@ def recover(path, output=None) -> dict:
     writer.close()
     tmp.replace(output)
     return {"output": str(output), "messages": len(messages), "topics": len(channels), "stopped_at": error}
+
+
+def read_metadata(path, name: str) -> dict | None:
+    with open(path, "rb") as f:
+        for record in make_reader(f).iter_metadata():
+            if record.name == name:
+                return dict(record.metadata)
+    return None
 
 
 def read_messages(path, topics=None):

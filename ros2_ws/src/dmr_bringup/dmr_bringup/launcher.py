@@ -220,6 +220,8 @@ def run(args) -> int:
     params = node_parameters(
         scenario, args.fast and not hardware, port, bag, hardware, args.leader_pose_topic, args.follower_pose_topic, args.baud
     )
+    if "recorder" in params:
+        params["recorder"]["run_config"] = yaml.safe_dump({n: p for n, p in params.items() if n != "recorder"})
     env = dict(os.environ)
     if args.domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(args.domain_id)
@@ -390,8 +392,109 @@ def _wait_for_poses(node, args, interrupted):
         input("dmr: poses and estimate are fine; press Enter to start the robot (Ctrl-C aborts) ")
 
 
+# the topics each replaceable node publishes: replay leaves them out and records the new ones
+REPLAY_OUTPUTS = {"estimator": ["/dmr/velocity_estimate"], "controller": ["/dmr/wheel_torque_cmd"]}
+
+
+def run_replay(args) -> int:
+    """`./dmr launch replay BAG --nodes estimator[,controller]`: the chosen nodes, with the
+    parameters the bag was recorded with (or overridden), on the bag's simulated time; their new
+    outputs go into a new bag beside the old one."""
+    from .bag import read_metadata
+
+    bag = Path(args.scenario_or_bag).resolve()
+    nodes = [n for n in (args.nodes or "").split(",") if n]
+    unknown = sorted(set(nodes) - set(REPLAY_OUTPUTS))
+    if not nodes or unknown:
+        print(f"dmr launch replay: --nodes takes {', '.join(REPLAY_OUTPUTS)} (comma-separated)", file=sys.stderr)
+        return 2
+    try:
+        meta = read_metadata(bag, "dmr_run")
+    except (OSError, ValueError) as exc:
+        print(f"dmr launch replay: {bag}: {exc}", file=sys.stderr)
+        return 2
+    if not meta:
+        print(
+            f"dmr launch replay: {bag} holds no run configuration (metadata 'dmr_run'): was it recorded by ./dmr launch?", file=sys.stderr
+        )
+        return 2
+    config = yaml.safe_load(meta["nodes"])
+    stamp = time.strftime("%Y%m%d_%H%M%S")
+    out = bag.with_name(f"{bag.stem}.replay_{'_'.join(nodes)}_{stamp}.mcap")
+    work = bag.parent / f".replay_{stamp}_{os.getpid()}"
+    work.mkdir(parents=True, exist_ok=True)
+    outputs = [t for n in nodes for t in REPLAY_OUTPUTS[n]]
+    params = {n: {**config[n], "use_sim_time": True} for n in nodes}
+    for override in args.set or []:
+        key, _, value = override.partition(":=")
+        node_name, _, param = key.partition(".")
+        if node_name not in params or not param:
+            print(f"dmr launch replay: --set NODE.PARAM:=VALUE for one of {', '.join(nodes)}, got {override!r}", file=sys.stderr)
+            return 2
+        params[node_name][param] = yaml.safe_load(value)
+    params["recorder"] = {
+        "use_sim_time": True,
+        "output": str(out),
+        "topics": outputs,
+        "run_config": yaml.safe_dump({**config, **{n: params[n] for n in nodes}}),
+    }
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    modules = dict(SIM_NODES)
+    children = {}
+    code = 0
+    try:
+        for name in ["recorder", *nodes]:
+            file = work / f"{name}.yaml"
+            file.write_text(yaml.safe_dump({name: {"ros__parameters": params[name]}}))
+            children[name] = Child(name, modules[name], file, env)
+        _wait_line(children["recorder"], "recorder: writing", 30)
+        time.sleep(args.settle)
+        player = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "dmr_bringup.cli",
+                "replay",
+                str(bag),
+                "--clock",
+                "--rate",
+                str(args.rate),
+                "--delay",
+                "2",
+                "--exclude-topics",
+                *outputs,
+                "/diagnostics",
+            ],
+            env=env,
+            text=True,
+            capture_output=True,
+        )
+        if player.returncode != 0:
+            raise LaunchError(f"replay failed: {player.stderr.strip()}")
+        dead = [c.name for c in children.values() if not c.alive()]
+        if dead:
+            raise LaunchError(f"node {dead[0]} died during the replay")
+        time.sleep(1.0)
+    except LaunchError as exc:
+        print(f"dmr: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        for name in [*nodes, "recorder"]:
+            if name in children:
+                children[name].stop()
+    print(f"dmr: new outputs of {', '.join(nodes)} in {out}")
+    return code
+
+
 def add_arguments(parser: argparse.ArgumentParser):
-    parser.add_argument("mode", choices=["sim", "hardware"])
+    parser.add_argument("mode", choices=["sim", "hardware", "replay"])
+    parser.add_argument("scenario_or_bag", nargs="?", help="replay: the bag to replay")
+    parser.add_argument("--nodes", help="replay: nodes to run again on the recorded inputs (estimator, controller)")
+    parser.add_argument("--set", nargs="+", metavar="NODE.PARAM:=VALUE", help="replay: override a parameter")
+    parser.add_argument("--rate", type=float, default=1.0, help="replay: playback speed factor")
     parser.add_argument("--scenario", default="trial1_sinusoid", help="a shipped scenario name or a YAML file")
     parser.add_argument("--controller", help="override the scenario's controller")
     parser.add_argument("--duration", type=float, help="seconds to run")
@@ -411,6 +514,11 @@ def add_arguments(parser: argparse.ArgumentParser):
 
 
 def main(args) -> int:
+    if args.mode == "replay":
+        if not args.scenario_or_bag:
+            print("dmr launch replay: BAG is required", file=sys.stderr)
+            return 2
+        return run_replay(args)
     if args.mode == "hardware" and not args.port:
         print("dmr launch hardware: --port DEV is required (the XBee adapter, e.g. /dev/ttyUSB0)", file=sys.stderr)
         return 2

@@ -43,6 +43,8 @@ PARAMS = [
     Param("flush_period", 1.0, "seconds between flushes to disk (what a crash can lose)", positive, "> 0"),
     Param("chunk_size", 65536, "bytes per compressed chunk", positive, "> 0"),
     Param("exclude", [""], "topics not to record"),
+    Param("topics", [""], "record only these topics (empty: every DMR topic)"),
+    Param("run_config", "", "YAML of the run's node parameters, stored in the bag (metadata 'dmr_run') for replay"),
 ]
 
 
@@ -53,8 +55,11 @@ class Recorder(Node):
         self.bag = BagWriter(cfg["output"], chunk_size=cfg["chunk_size"])
         self.counts = {}
         self._types = {}
+        if cfg["run_config"]:
+            self.bag.add_metadata("dmr_run", {"nodes": cfg["run_config"]})
+        only = {t for t in cfg["topics"] if t}
         for topic, type_name in TOPICS.items():
-            if topic in cfg["exclude"]:
+            if topic in cfg["exclude"] or (only and topic not in only):
                 continue
             msg_type = get_message(type_name)
             self._types[topic] = msg_type
