@@ -139,3 +139,78 @@ def bag_metrics(path, transient=10.0, rec=None) -> dict:
     )
     metrics["samples"] = int(len(rec["t"]))
     return metrics
+
+
+def write_bag(result, path, h1=0.05, h2=0.05):
+    """A library run (closed_loop.SimResult) as a bag with the graph's topics, so that every bag
+    tool (report, replay, Foxglove) works on it too."""
+    from geometry_msgs.msg import TwistStamped, TwistWithCovarianceStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+    from dmr_controller.messages import _transform
+    from dmr_dynamics.node_utils import seconds_to_stamp
+
+    from .bag import BagWriter
+
+    s = result.series
+    bag = BagWriter(path)
+    types = {
+        "/dmr/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+        "/dmr/ground_truth/leader": "nav_msgs/msg/Odometry",
+        "/dmr/ground_truth/follower": "nav_msgs/msg/Odometry",
+        "/dmr/velocity_estimate": "geometry_msgs/msg/TwistWithCovarianceStamped",
+        "/vrpn_mocap/leader/twist": "geometry_msgs/msg/TwistStamped",
+        "/dmr/wheel_voltage_cmd": "sensor_msgs/msg/JointState",
+    }
+    for topic, type_name in types.items():
+        bag.add_topic(topic, type_name)
+    for k, t in enumerate(s["t"]):
+        stamp, ns = seconds_to_stamp(float(t)), int(round(float(t) * 1e9))
+        ref = MultiDOFJointTrajectory(joint_names=["leader", "follower"])
+        ref.header.stamp = stamp
+        th1_d, th2_d = float(s["th1_d"][k]), float(s["th2_d"][k])
+        x2_d = s["x_d"][k] - h2 * math.cos(th2_d) - h1 * math.cos(th1_d)
+        y2_d = s["y_d"][k] - h2 * math.sin(th2_d) - h1 * math.sin(th1_d)
+        point = MultiDOFJointTrajectoryPoint()
+        point.transforms = [_transform(s["x_d"][k], s["y_d"][k], th1_d), _transform(x2_d, y2_d, th2_d)]
+        point.time_from_start.sec, point.time_from_start.nanosec = stamp.sec, stamp.nanosec
+        ref.points = [point]
+        msgs = [("/dmr/reference", ref)]
+        for topic, (x, y, yaw), (v, w) in (
+            ("/dmr/ground_truth/leader", (s["x"][k], s["y"][k], s["th1"][k]), (s["v1"][k], s["w1"][k])),
+            ("/dmr/ground_truth/follower", (s["x2"][k], s["y2"][k], s["th2"][k]), (0.0, 0.0)),
+        ):
+            odom = Odometry()
+            odom.header.stamp = stamp
+            odom.header.frame_id = "world"
+            odom.pose.pose = _pose(x, y, yaw)
+            odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(v), float(w)
+            msgs.append((topic, odom))
+        est = TwistWithCovarianceStamped()
+        est.header.stamp = stamp
+        est.twist.twist.linear.x, est.twist.twist.angular.z = float(s["v_est"][k]), float(s["w_est"][k])
+        cov = [0.0] * 36
+        cov[0], cov[5], cov[30], cov[35] = (float(s["cov_vv"][k]), float(s["cov_vw"][k]), float(s["cov_vw"][k]), float(s["cov_ww"][k]))
+        est.twist.covariance = cov
+        meas = TwistStamped()
+        meas.header.stamp = stamp
+        meas.twist.linear.x, meas.twist.angular.z = float(s["v_meas"][k]), float(s["w_meas"][k])
+        volt = JointState(name=["right_wheel", "left_wheel"], effort=[float(s["u_r"][k]), float(s["u_l"][k])])
+        volt.header.stamp = stamp
+        msgs += [("/dmr/velocity_estimate", est), ("/vrpn_mocap/leader/twist", meas), ("/dmr/wheel_voltage_cmd", volt)]
+        for topic, msg in msgs:
+            bag.write(topic, serialize_message(msg), ns)
+    bag.close()
+    return path
+
+
+def _pose(x, y, yaw):
+    from geometry_msgs.msg import Pose
+
+    p = Pose()
+    p.position.x, p.position.y = float(x), float(y)
+    p.orientation.z, p.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    return p

@@ -206,12 +206,75 @@ def markdown(table, elapsed, seeds) -> str:
     return "\n".join(lines) + "\n"
 
 
+def graph_comparison(trial="trial1_sinusoid", case="measurement_noise", controller="robust", seed=1, duration=None):
+    """One matrix cell through the full ROS graph (--fast) against the library run of it."""
+    import subprocess
+    import tempfile
+
+    import yaml
+
+    from .analysis import bag_metrics
+    from .scenario import SCENARIO_DIR
+
+    spec = yaml.safe_load((SCENARIO_DIR / f"{trial}.yaml").read_text())
+    pos, head = CASE_POSE_NOISE[case]
+    spec.update(
+        case=case,
+        controller=controller,
+        seed=seed,
+        noise={"position": pos, "heading": head, "velocity": PAPER_VELOCITY_NOISE[0], "yaw_rate": PAPER_VELOCITY_NOISE[1]},
+    )
+    if duration:
+        spec["duration"] = duration
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{trial}_{case}.yaml"
+        path.write_text(yaml.safe_dump(spec))
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "dmr_bringup.cli",
+                "launch",
+                "sim",
+                "--fast",
+                "--scenario",
+                str(path),
+                "--record",
+                tmp,
+                "--domain-id",
+                str(60 + os.getpid() % 30),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
+        if result.returncode != 0:
+            raise RuntimeError(f"graph run failed: {result.stderr[-1000:]}")
+        bag = sorted(Path(tmp).glob("*.mcap"))[0]
+        graph = bag_metrics(bag, transient=float(spec.get("transient", 10.0)))
+    library = simulate(_scenario_from(spec)).metrics
+    return {"trial": trial, "case": case, "controller": controller, "graph": graph["e_rms"], "library": library["e_rms"]}
+
+
+def _scenario_from(spec):
+    from .scenario import parse_scenario
+
+    return parse_scenario(spec)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="dmr bench paper", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--duration", type=float, help="override the trials' durations (s)")
     parser.add_argument("--out", default="bench", help="folder for tables.md and tables.json")
     parser.add_argument("--workers", type=int)
+    parser.add_argument(
+        "--graph",
+        nargs="*",
+        metavar="TRIAL:CASE:CONTROLLER",
+        help="also run these cells through the full ROS graph (--fast) and report the difference "
+        "(default cell: trial1_sinusoid:measurement_noise:robust)",
+    )
     args = parser.parse_args(argv)
     results, elapsed = run(args.seeds, args.duration, args.workers)
     table = summarise(results, args.seeds)
@@ -220,6 +283,20 @@ def main(argv=None) -> int:
     text = markdown(table, elapsed, args.seeds)
     (out / "tables.md").write_text(text)
     (out / "tables.json").write_text(json.dumps({"elapsed_s": elapsed, "seeds": args.seeds, "table": table}, indent=1))
+    if args.graph is not None:
+        cells = args.graph or ["trial1_sinusoid:measurement_noise:robust"]
+        lines = ["", "## Graph against library (--fast, seed 1; e_rms cm, cm, rad)", ""]
+        for cell in cells:
+            trial, case, controller = cell.split(":")
+            c = graph_comparison(trial, case, controller, duration=args.duration)
+            g, lib = c["graph"], c["library"]
+            lines.append(
+                f"- {cell}: graph {_fmt([g['x'] * 100, g['y'] * 100, g['theta']])}, library "
+                f"{_fmt([lib['x'] * 100, lib['y'] * 100, lib['theta']])}, difference "
+                f"{_fmt([(g['x'] - lib['x']) * 100, (g['y'] - lib['y']) * 100, g['theta'] - lib['theta']])}"
+            )
+        text += "\n".join(lines) + "\n"
+        (out / "tables.md").write_text(text)
     print(text)
     print(f"written: {out / 'tables.md'}, {out / 'tables.json'} ({elapsed:.0f} s)")
     return 0

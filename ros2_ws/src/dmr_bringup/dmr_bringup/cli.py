@@ -69,6 +69,11 @@ def _simulate(args) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(data, f, indent=2)
+    if args.bag:
+        from .analysis import write_bag
+
+        _, nominal = scenario.params()
+        print(f"  bag {write_bag(result, args.bag, nominal.h1, nominal.h2)}")
     return 0
 
 
@@ -100,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--seed", type=int)
     simulate.add_argument("--duration", type=float)
     simulate.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
+    simulate.add_argument("--bag", metavar="OUT", help="write the run as an MCAP bag (for ./dmr report, replay, Foxglove)")
     simulate.set_defaults(func=_simulate)
 
     sub.add_parser("tune", help="search SMC gains by differential evolution (the defaults' procedure)", add_help=False)

@@ -27,3 +27,9 @@ def test_a_small_matrix_runs_and_tabulates(tmp_path):
     text = B.markdown(table, elapsed, 1)
     assert "Table III" in text and "Table IV" in text and "[(6, 6.8, 0.07)]" in text
     assert table["unmodeled_dynamics"]["trial2_lane_change"]["robust"]["e_rms"][0] < 5.0  # cm
+
+
+def test_graph_cell_agrees_with_the_library():
+    cell = B.graph_comparison("trial2_lane_change", "unmodeled_dynamics", "robust", duration=12.0)
+    for k in ("x", "y", "theta"):
+        assert abs(cell["graph"][k] - cell["library"][k]) <= 0.3 * cell["library"][k] + 0.005, cell

@@ -162,3 +162,18 @@ def test_simulate_cli_writes_json(tmp_path):
     assert "e_rms" in result.stdout
     bad = subprocess.run([sys.executable, "-m", "dmr_bringup.cli", "simulate", "nope"], capture_output=True, text=True)
     assert bad.returncode == 2 and "trial1_sinusoid" in bad.stderr
+
+
+def test_report_metrics_equal_simulate_for_the_same_run(tmp_path):
+    from dmr_bringup.analysis import write_bag
+    from dmr_bringup.report import report
+
+    result = run("trial2_lane_change", duration=15.0)
+    bag = write_bag(result, tmp_path / "run.mcap")
+    out = report(bag, tmp_path / "report", transient=10.0)
+    ours, theirs = out["metrics"], result.metrics
+    for key in ("e_rms", "e_rms_steady", "e_ss", "voltage_std", "estimation_rmse", "measurement_rmse"):
+        for k, v in theirs[key].items():
+            assert ours[key][k] == pytest.approx(v, rel=1e-9, abs=1e-12), (key, k)
+    assert ours["saturation_fraction"] == pytest.approx(theirs["saturation_fraction"])
+    assert len(out["figures"]) == 6
