@@ -168,6 +168,7 @@ def test_report_of_a_bag_and_of_one_without_ground_truth(fast_runs, tmp_path):
         assert (tmp_path / "full" / name).stat().st_size > 10_000
     assert full["metrics"]["e_rms"] == bag_metrics(bag)["e_rms"]
     assert "estimation_rmse" in full["metrics"]
+    assert full["metrics"]["link"]["frames_sent"] > 150 and full["metrics"]["link"]["parse_errors"] == 0
     # as a hardware run records it: no ground truth
     stripped = tmp_path / "hardware.mcap"
     writer = BagWriter(stripped)

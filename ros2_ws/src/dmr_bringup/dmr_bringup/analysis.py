@@ -130,6 +130,23 @@ def series(path) -> dict:
     return rec
 
 
+def link_statistics(path) -> dict:
+    """The bridge's last link report (/diagnostics, 'xbee_bridge: link'), as numbers where they are."""
+    last = {}
+    for _, msg in load(path).get("/diagnostics", []):
+        for status in msg.status:
+            if status.name == "xbee_bridge: link":
+                last = {kv.key: kv.value for kv in status.values}
+                last["message"] = status.message
+    out = {}
+    for k, v in last.items():
+        try:
+            out[k] = float(v)
+        except ValueError:
+            out[k] = v
+    return out
+
+
 def bag_metrics(path, transient=10.0, rec=None) -> dict:
     rec = series(path) if rec is None else rec
     has_truth = np.all(np.isfinite(rec["v1"]))
@@ -138,6 +155,9 @@ def bag_metrics(path, transient=10.0, rec=None) -> dict:
         rec if has_est else {k: v for k, v in rec.items() if k != "v_est"}, transient, "particle_filter" if has_est else "ideal"
     )
     metrics["samples"] = int(len(rec["t"]))
+    link = link_statistics(path)
+    if link:
+        metrics["link"] = link
     return metrics
 
 

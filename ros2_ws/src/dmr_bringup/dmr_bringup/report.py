@@ -115,6 +115,13 @@ def report(bag, out, transient=10.0) -> dict:
             f"Velocity RMSE: estimate v {est['v']:.4f} m/s, w {est['w']:.4f} rad/s; "
             f"measurement v {mea['v']:.4f} m/s, w {mea['w']:.4f} rad/s."
         )
+    if "link" in metrics:
+        link = metrics["link"]
+        lines.append(
+            f"Link: {link.get('frames_sent', 0):.0f} frames sent, {link.get('zero_frames', 0):.0f} at 0 V, "
+            f"{link.get('tx_status_failures', 0):.0f} transmit-status failures, {link.get('parse_errors', 0):.0f} "
+            f"parse errors, {link.get('reconnects', 0):.0f} reconnects."
+        )
     lines += [""] + [f"![{n}]({n})" for n in names]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     return {"metrics": metrics, "figures": names}
