@@ -5,8 +5,10 @@ Subscribes /dmr/wheel_torque_cmd (sensor_msgs/JointState, effort in N m for `rig
 /dmr/wheel_voltage_cmd (effort in V) and link health on /diagnostics.
 
 Timing: a new torque command goes out at once (unless the previous frame left less than half a
-period ago; then the keep-alive timer carries it); the keep-alive timer, reset on every send,
-repeats the current command `rate_hz` times a second when the controller is quiet.
+period ago; then the next one carries it); the keep-alive timer repeats the current command
+`rate_hz` times a second when the controller is quiet, and stays out of the way while the
+controller streams (a keep-alive a moment before each new command would double the rate or delay
+the command by a period).
 
 Safety: a command older than `command_timeout`, a NaN or out-of-range torque, a missing wheel, or
 a torque of exactly (0, 0) (what the controller sends when it cannot compute) sends 0 V with the
@@ -98,6 +100,7 @@ class XBeeBridge(Node):
         self._velocity = (0.0, 0.0)
         self._velocity_time = None
         self._last_send = -math.inf
+        self._last_arrival = -math.inf  # of a torque command
         self.frames_sent = 0
         self.zero_frames = 0
         self.rejected_commands = 0
@@ -110,7 +113,7 @@ class XBeeBridge(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointState, "/dmr/wheel_torque_cmd", self._on_torque, QoSProfile(depth=10))
         self.create_subscription(TwistWithCovarianceStamped, "/dmr/velocity_estimate", self._on_velocity, 10)
-        self.keepalive = self.create_timer(self.period, self._send) if cfg["keepalive"] else None
+        self.keepalive = self.create_timer(self.period, self._on_keepalive) if cfg["keepalive"] else None
         self._estimates = {}  # stamp -> (v1, w1), for sync_stamps
         self._pending_stamp = None
         self.create_timer(0.02, self._read_link)
@@ -130,6 +133,7 @@ class XBeeBridge(Node):
         else:
             self._torque = tau
         self._torque_time = now
+        self._last_arrival = now
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         if self.cfg["sync_stamps"]:
             self._pending_stamp = stamp
@@ -202,12 +206,19 @@ class XBeeBridge(Node):
         self.clamped += clamped
         return vr, vl, True
 
+    def _on_keepalive(self):
+        """Every period: repeat the command, unless the controller's own stream is carrying the link
+        (a command arrived within 1.5 periods, so the next one is due); never twice within 0.95 of a
+        period. A streaming controller thus sets the rate, and its commands go out on arrival."""
+        now = self._now()
+        streaming = now - self._last_arrival < 1.5 * self.period and now - self._last_send < 1.5 * self.period
+        if not streaming and now - self._last_send >= 0.95 * self.period:
+            self._send()
+
     def _send(self, stamp=None):
         now = self._now()
         self._write(*self._voltages(now), stamp=stamp)
         self._last_send = now
-        if self.keepalive is not None:
-            self.keepalive.reset()
 
     def _write(self, vr: float, vl: float, enabled: bool, stamp=None) -> bool:
         raw, command, _ = self.encoder.encode(vr, vl, enabled)
