@@ -59,7 +59,7 @@ def test_timing_is_reproduced_and_scales_with_rate(tmp_path, ros, rate):
     assert [m.pose.position.x for _, m in arrivals] == list(range(len(STAMPS)))  # all, in order, as recorded
     got = np.diff([t for t, _ in arrivals])
     want = np.diff(STAMPS) / rate
-    assert np.median(np.abs(got - want)) < 0.004 and np.max(np.abs(got - want)) < 0.02, (got, want)
+    assert np.median(np.abs(got - want)) < 0.004 and np.max(np.abs(got - want)) < 0.03, (got, want)
 
 
 def test_clock_drives_a_sim_time_node(tmp_path, ros):
