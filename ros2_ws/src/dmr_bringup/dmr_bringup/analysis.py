@@ -14,16 +14,14 @@ import math
 import numpy as np
 from rclpy.serialization import deserialize_message
 
+from dmr_dynamics.node_utils import quaternion_to_yaw, stamp_seconds
+
 from .bag import get_message, read_messages
 from .closed_loop import compute_metrics
 
 
-def _yaw(q):
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 def _stamp(msg):
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return stamp_seconds(msg.header.stamp)
 
 
 def load(path):
@@ -77,10 +75,10 @@ def series(path) -> dict:
                 p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
                 pose.position.x,
                 pose.position.y,
-                _yaw(pose.orientation),
+                quaternion_to_yaw(pose.orientation),
                 p.transforms[0].translation.x,
                 p.transforms[0].translation.y,
-                _yaw(p.transforms[0].rotation),
+                quaternion_to_yaw(p.transforms[0].rotation),
                 v1,
                 w1,
                 est.twist.twist.linear.x if est else math.nan,
