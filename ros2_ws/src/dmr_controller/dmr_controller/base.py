@@ -14,12 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from dmr_dynamics.model import DMRModel
+from dmr_dynamics.model import wrap_angle as wrap
 
 from .trajectory import RefSample
-
-
-def wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)

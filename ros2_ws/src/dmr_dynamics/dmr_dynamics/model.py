@@ -123,12 +123,13 @@ def case_params(case: str, base: DMRParams | None = None) -> tuple[DMRParams, DM
 
 def jackknife_margin(q) -> float:
     """Margin to the jack-knife (Assumption 1): pi/2 - |th1 - th2| (wrapped), in rad."""
-    phi = _wrap(q[3] - q[2])
+    phi = wrap_angle(q[3] - q[2])
     return math.pi / 2 - abs(phi)
 
 
-def _wrap(angle):
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+def wrap_angle(angle):
+    """Angle(s) to [-pi, pi): floats stay floats, arrays stay arrays."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 class DMRModel:

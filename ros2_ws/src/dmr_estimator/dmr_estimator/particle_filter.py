@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dmr_dynamics.model import JACKKNIFE_COS_MIN, DMRModel, DMRParams, JackknifeError
+from dmr_dynamics.model import JACKKNIFE_COS_MIN, DMRModel, DMRParams, JackknifeError, wrap_angle
 
 RESAMPLERS = ("systematic", "stratified", "multinomial")
 
@@ -96,10 +96,6 @@ class Estimate:
     covariance: np.ndarray  # 2x2, of (v1, w1)
     accepted: bool  # False: this input was rejected and the estimate is the previous one
     reason: str = ""
-
-
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def systematic_indices(weights, rng, stratified=False):
@@ -188,8 +184,8 @@ class ParticleFilter:
         if abs(math.cos(pose[2] - pose[3])) < JACKKNIFE_COS_MIN:
             return self._reject("pose at jack-knife", t)
         if self._pose is not None:  # unwrap headings against the previous pose
-            pose[2] = self._pose[2] + _wrap(pose[2] - self._pose[2])
-            pose[3] = self._pose[3] + _wrap(pose[3] - self._pose[3])
+            pose[2] = self._pose[2] + wrap_angle(pose[2] - self._pose[2])
+            pose[3] = self._pose[3] + wrap_angle(pose[3] - self._pose[3])
         if measured is None and self._pose is not None:
             dt = t - self._t
             d = pose - self._pose
@@ -292,7 +288,7 @@ class ParticleFilter:
             d = predicted_pose - pose
             # the leader's own pose only: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1 hold whatever
             # the hitch parameters are, while th2 would carry the model's error in h1
-            logw = logw - 0.5 * ((d[:, 0] ** 2 + d[:, 1] ** 2) / sp**2 + _wrap(d[:, 2]) ** 2 / sh**2)
+            logw = logw - 0.5 * ((d[:, 0] ** 2 + d[:, 1] ** 2) / sp**2 + wrap_angle(d[:, 2]) ** 2 / sh**2)
         return logw
 
     def _finish_step(self, z, weights, pose, c, n):
