@@ -208,22 +208,21 @@ class XBeeBridge(Node):
 
     def _on_keepalive(self):
         """Every period: repeat the command, unless the controller's own stream is carrying the link
-        (a command arrived within 1.5 periods, so the next one is due); never twice within 0.95 of a
-        period. A streaming controller thus sets the rate, and its commands go out on arrival."""
+        (a command arrived within 1.5 periods, so the next one is due); never within half a period of
+        the last frame. A streaming controller thus sets the rate, and its commands go out on arrival."""
         now = self._now()
         streaming = now - self._last_arrival < 1.5 * self.period and now - self._last_send < 1.5 * self.period
-        if not streaming and now - self._last_send >= 0.95 * self.period:
+        if not streaming and now - self._last_send >= 0.5 * self.period:
             self._send()
 
     def _send(self, stamp=None):
-        now = self._now()
-        self._write(*self._voltages(now), stamp=stamp)
-        self._last_send = now
+        self._write(*self._voltages(self._now()), stamp=stamp)
 
     def _write(self, vr: float, vl: float, enabled: bool, stamp=None) -> bool:
         raw, command, _ = self.encoder.encode(vr, vl, enabled)
         if not self.link.write(raw):
             return False
+        self._last_send = self._now()  # every frame counts for the rate, the one sent on opening too
         self.frames_sent += 1
         self.zero_frames += not enabled
         msg = JointState()

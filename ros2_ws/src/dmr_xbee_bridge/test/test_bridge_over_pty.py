@@ -61,7 +61,7 @@ def link(tmp_path, spawn, wait_for):
     bridge = spawn(
         "dmr_xbee_bridge.bridge_node", "--ros-args", "-p", f"port:={path}", "-p", f"rate_hz:={RATE_HZ}", "-p", f"command_timeout:={TIMEOUT}"
     )
-    assert wait_for(lambda: len(commands(log)) >= 3, 15), bridge.output()
+    assert wait_for(lambda: len(commands(log)) >= 6, 15), bridge.output()
     return {"path": path, "log": log, "emulator": emulator, "bridge": bridge}
 
 
@@ -82,9 +82,10 @@ def test_rate_limits_and_stop_on_silence(link, ros, wait_for):
     assert wait_for(lambda: any(not c["enabled"] and c["t"] > stopped_at for c in commands(log)), 3)
     # commands arrive at 10 Hz +-10 % while the controller streams, and as keep-alive when quiet
     rate = (len(window) - 1) / (window[-1]["t"] - window[0]["t"])
-    assert 0.9 * RATE_HZ <= rate <= 1.1 * RATE_HZ, rate
+    assert 0.9 * RATE_HZ <= rate <= 1.1 * RATE_HZ, (rate, [round(b["t"] - a["t"], 3) for a, b in zip(window, window[1:])])
+    quiet = quiet[1:]  # the first frame is the "motors off" sent on opening the port, not a keep-alive
     keepalive = (len(quiet) - 1) / (quiet[-1]["t"] - quiet[0]["t"])
-    assert 0.9 * RATE_HZ <= keepalive <= 1.1 * RATE_HZ, keepalive
+    assert 0.9 * RATE_HZ <= keepalive <= 1.1 * RATE_HZ, (keepalive, [round(b["t"] - a["t"], 3) for a, b in zip(quiet, quiet[1:])])
     assert all(abs(c["u_right"]) <= 5.0 and abs(c["u_left"]) <= 5.0 for c in commands(log))
     assert any(c["u_right"] == 5.0 for c in window)
     assert all(c["u_left"] < 0 for c in window if c["enabled"])
