@@ -47,8 +47,9 @@ def _at(items, t, tolerance=0.2):
     return items[i][1]
 
 
-def series(path) -> dict:
-    msgs = load(path)
+def series(path, msgs=None) -> dict:
+    """Per control period arrays; `msgs` is load(path) when the caller already has it."""
+    msgs = load(path) if msgs is None else msgs
     refs = msgs.get("/dmr/reference", [])
     if not refs:
         raise ValueError(f"{path}: no /dmr/reference messages: nothing to compare against")
@@ -128,10 +129,11 @@ def series(path) -> dict:
     return rec
 
 
-def link_statistics(path) -> dict:
-    """The bridge's last link report (/diagnostics, 'xbee_bridge: link'), as numbers where they are."""
+def link_statistics(msgs) -> dict:
+    """The bridge's last link report (/diagnostics, 'xbee_bridge: link') in load()'s output, as
+    numbers where they are."""
     last = {}
-    for _, msg in load(path).get("/diagnostics", []):
+    for _, msg in msgs.get("/diagnostics", []):
         for status in msg.status:
             if status.name == "xbee_bridge: link":
                 last = {kv.key: kv.value for kv in status.values}
@@ -145,15 +147,18 @@ def link_statistics(path) -> dict:
     return out
 
 
-def bag_metrics(path, transient=10.0, rec=None) -> dict:
-    rec = series(path) if rec is None else rec
+def bag_metrics(path, transient=10.0, rec=None, msgs=None) -> dict:
+    """simulate()'s metrics for a bag (plus link statistics); pass load()/series() results to
+    avoid decoding the bag again."""
+    msgs = load(path) if msgs is None else msgs
+    rec = series(path, msgs) if rec is None else rec
     has_truth = np.all(np.isfinite(rec["v1"]))
     has_est = has_truth and np.all(np.isfinite(rec["v_est"])) and np.all(np.isfinite(rec["v_meas"]))
     metrics = compute_metrics(
         rec if has_est else {k: v for k, v in rec.items() if k != "v_est"}, transient, "particle_filter" if has_est else "ideal"
     )
     metrics["samples"] = int(len(rec["t"]))
-    link = link_statistics(path)
+    link = link_statistics(msgs)
     if link:
         metrics["link"] = link
     return metrics

@@ -19,7 +19,7 @@ matplotlib.use("Agg")  # headless
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .analysis import bag_metrics, series  # noqa: E402
+from .analysis import bag_metrics, load, series  # noqa: E402
 
 
 def _save(fig, path):
@@ -90,8 +90,9 @@ def figures(rec, out: Path) -> list[str]:
 def report(bag, out, transient=10.0) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rec = series(bag)
-    metrics = bag_metrics(bag, transient, rec=rec)
+    msgs = load(bag)  # decoded once for the series, the metrics and the link statistics
+    rec = series(bag, msgs)
+    metrics = bag_metrics(bag, transient, rec=rec, msgs=msgs)
     names = figures(rec, out)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     e, es = metrics["e_rms"], metrics["e_rms_steady"]
