@@ -27,7 +27,7 @@ from pathlib import Path
 
 import yaml
 
-from dmr_dynamics.model import CASES, DMRParams, case_params
+from dmr_dynamics.model import CASES, DMRParams, case_params, check_fields
 from dmr_dynamics.plant import PlantEffects
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -109,10 +109,7 @@ def _sub(cls, key, values):
         return cls()
     if not isinstance(values, dict):
         raise ValueError(f"scenario key '{key}' must be a mapping, got {values!r}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ValueError(f"unknown key(s) in '{key}': {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    check_fields(cls, values, f"unknown key(s) in '{key}'")
     out = {}
     for k, v in values.items():
         out[k] = _number(f"{key}.{k}", v)
@@ -125,10 +122,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
     """Validate a scenario mapping and fill in the case defaults."""
     if not isinstance(data, dict):
         raise ValueError(f"a scenario must be a YAML mapping, got {type(data).__name__}")
-    known = {f.name for f in fields(Scenario)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"unknown scenario key(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    check_fields(Scenario, data, "unknown scenario key(s)")
     if "trajectory" not in data or not isinstance(data["trajectory"], dict):
         raise ValueError("scenario key 'trajectory' is required and must be a mapping with a 'type'")
     case = data.get("case", "measurement_noise")
@@ -167,9 +161,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         raise ValueError(f"scenario key 'plant': {exc}") from exc
     from dmr_estimator.particle_filter import PFConfig
 
-    unknown = sorted(set(scenario.estimator_params) - {f.name for f in fields(PFConfig)})
-    if unknown:
-        raise ValueError(f"unknown key(s) in 'estimator_params': {', '.join(unknown)}")
+    check_fields(PFConfig, scenario.estimator_params, "unknown key(s) in 'estimator_params'")
     return scenario
 
 

@@ -35,6 +35,14 @@ class JackknifeError(ValueError):
     """The state is at (or numerically at) the jack-knife singularity |th1 - th2| = pi/2."""
 
 
+def check_fields(cls, values: dict, what: str):
+    """ValueError naming the keys of `values` that are not fields of the dataclass `cls`."""
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"{what}: {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+
+
 @dataclass(frozen=True)
 class DMRParams:
     """Physical parameters (Table II defaults; r and the motor constants are not in the paper).
@@ -78,10 +86,7 @@ class DMRParams:
     @classmethod
     def from_dict(cls, values: dict) -> DMRParams:
         """Build from a mapping (e.g. a YAML section); unknown keys are errors naming the key."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"unknown DMRParams field(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        check_fields(cls, values, "unknown DMRParams field(s)")
         return cls(**values)
 
     def to_dict(self) -> dict:

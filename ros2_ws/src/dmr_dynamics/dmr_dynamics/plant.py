@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from .model import DMRModel, DMRParams
+from .model import DMRModel, DMRParams, check_fields
 
 COULOMB_SMOOTHING = 0.1  # rad/s
 
@@ -52,10 +52,7 @@ class PlantEffects:
 
     @classmethod
     def from_dict(cls, values: dict) -> PlantEffects:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"unknown plant effect(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        check_fields(cls, values, "unknown plant effect(s)")
         return cls(**values)
 
     def to_dict(self) -> dict:
