@@ -100,7 +100,6 @@ class XBeeBridge(Node):
         self._velocity = (0.0, 0.0)
         self._velocity_time = None
         self._last_send = -math.inf
-        self._last_arrival = -math.inf  # of a torque command
         self.frames_sent = 0
         self.zero_frames = 0
         self.rejected_commands = 0
@@ -133,7 +132,6 @@ class XBeeBridge(Node):
         else:
             self._torque = tau
         self._torque_time = now
-        self._last_arrival = now
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         if self.cfg["sync_stamps"]:
             self._pending_stamp = stamp
@@ -211,7 +209,8 @@ class XBeeBridge(Node):
         (a command arrived within 1.5 periods, so the next one is due); never within half a period of
         the last frame. A streaming controller thus sets the rate, and its commands go out on arrival."""
         now = self._now()
-        streaming = now - self._last_arrival < 1.5 * self.period and now - self._last_send < 1.5 * self.period
+        recent = self._torque_time is not None and now - self._torque_time < 1.5 * self.period
+        streaming = recent and now - self._last_send < 1.5 * self.period
         if not streaming and now - self._last_send >= 0.5 * self.period:
             self._send()
 
