@@ -33,9 +33,9 @@ def make_bag(path):
 
 
 def replay(bag, *args):
-    return subprocess.Popen(
-        [sys.executable, "-m", "dmr_bringup.cli", "replay", str(bag), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    # --delay 3: a new DDS participant on a busy machine can take more than a second to be discovered
+    cmd = [sys.executable, "-m", "dmr_bringup.cli", "replay", str(bag), "--delay", "3", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def collect(ros, proc, topic="/vrpn_mocap/leader/pose", msg_type=PoseStamped, timeout=30):
@@ -65,7 +65,7 @@ def test_timing_is_reproduced_and_scales_with_rate(tmp_path, ros, rate):
 def test_clock_drives_a_sim_time_node(tmp_path, ros):
     bag = make_bag(tmp_path / "b.mcap")
     sim = rclpy.create_node("sim_time_listener", parameter_overrides=[Parameter("use_sim_time", value=True)])
-    proc = replay(bag, "--clock", "--start-offset", "0.2", "--delay", "3")
+    proc = replay(bag, "--clock", "--start-offset", "0.2")
     readings = []
     deadline = time.monotonic() + 30
     while proc.poll() is None and time.monotonic() < deadline:
