@@ -93,3 +93,60 @@ def _wait_for(predicate, timeout, interval=0.05, spin=None):
 def wait_for():
     """wait_for(predicate, timeout, spin=node): poll until true (spinning the node meanwhile)."""
     return _wait_for
+
+
+FOXGLOVE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "tests", "foxglove")
+
+
+def _as_plain(value):
+    """An rclpy message as the plain data Foxglove's reader returns (dicts, lists, numbers)."""
+    if hasattr(value, "get_fields_and_field_types"):
+        return {
+            name: getattr(value, name)[0] if kind == "octet" else _as_plain(getattr(value, name))  # a `byte` is one number
+            for name, kind in value.get_fields_and_field_types().items()
+        }
+    if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+        return [_as_plain(v) for v in (value.tolist() if hasattr(value, "tolist") else value)]
+    if isinstance(value, bytes):
+        return list(value)
+    return value
+
+
+@pytest.fixture(scope="session")
+def foxglove_decode():
+    """foxglove_decode(bag) decodes every message of an MCAP bag with Foxglove's own npm parsers
+    (tests/foxglove, pinned in its package-lock.json, installed here on first use) and checks it
+    against our reader: every topic decodes without error, as many messages as we wrote, and the
+    first message of each topic equal, field by field, to what rclpy deserialises. Returns the
+    per-topic summary."""
+    import json
+    import shutil
+
+    from rclpy.serialization import deserialize_message
+
+    from dmr_bringup.bag import get_message, read_messages
+
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        pytest.skip("the Foxglove oracle needs Node.js 18+ and npm (Debian: apt install nodejs npm)")
+    lock, installed = os.path.join(FOXGLOVE, "package-lock.json"), os.path.join(FOXGLOVE, "node_modules", ".package-lock.json")
+    if not os.path.exists(installed) or os.path.getmtime(installed) < os.path.getmtime(lock):
+        subprocess.run(["npm", "ci", "--no-audit", "--no-fund", "--loglevel=error"], cwd=FOXGLOVE, check=True, timeout=600)
+
+    def decode(bag):
+        result = subprocess.run(["node", os.path.join(FOXGLOVE, "decode_bag.mjs"), str(bag)], capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stdout + result.stderr
+        topics = json.loads(result.stdout)["topics"]
+        ours, first = {}, {}
+        for topic, type_name, data, _ in read_messages(bag):
+            ours[topic] = ours.get(topic, 0) + 1
+            first.setdefault(topic, (type_name, data))
+        assert ours, f"{bag} holds no messages"
+        for topic, n in ours.items():
+            entry = topics[topic]
+            assert entry["errors"] == 0, (topic, entry["error"])
+            assert entry["count"] == n, (topic, entry["count"], n)
+            type_name, data = first[topic]
+            assert entry["first"] == _as_plain(deserialize_message(data, get_message(type_name))), topic
+        return topics
+
+    return decode

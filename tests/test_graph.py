@@ -83,6 +83,7 @@ def test_bag_holds_every_topic_with_plausible_counts(fast_runs):
     for topic in PERIODIC_TOPICS:
         assert 190 <= counts.get(topic, 0) <= 215, (topic, counts)  # 20 s at 10 Hz
     assert counts["/dmr/trajectory"] == 1 and counts["/diagnostics"] >= 5
+    assert not list(bag.parent.glob(".run_*"))  # a clean run leaves only its bag
 
 
 def test_fast_mode_is_deterministic(fast_runs):
@@ -118,9 +119,19 @@ def test_bag_opens_with_independent_readers(fast_runs):
     assert n == m > 2000
 
 
+def test_graph_bag_decodes_in_foxglove(fast_runs, foxglove_decode):
+    _, bag = fast_runs[0]
+    topics = foxglove_decode(bag)
+    assert set(topics) == set(TOPICS)  # every topic of the graph, /dmr/start included
+
+
 def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
-    result, bags = launch(tmp_path, "--duration", "6", domain_offset=2)
+    result, bags = launch(tmp_path, "trial2_lane_change", "--duration", "6", domain_offset=2)  # the scenario as a positional
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "dmr: started trial2_lane_change" in result.stdout and "trial2_lane_change" in bags[0].name
+    messages = load(bags[0])
+    planned, started = messages["/dmr/trajectory"][0][0], messages["/dmr/reference"][0][0]
+    assert 0 < started - planned < 30.0  # stamped when planned (before the reference starts), on the run's clock
     times = np.array([t for t, _ in load(bags[0])["/dmr/wheel_voltage_cmd"]])
     times = times[times > times[-1] - 4.0]  # the last 4 s
     rate = (len(times) - 1) / (times[-1] - times[0])
@@ -130,12 +141,14 @@ def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
 def test_killing_the_estimator_stops_the_robot_and_fails_the_launch(tmp_path):
     code, text, bag = kill_mid_run(tmp_path, 3, "dmr_estimator.estimator_node", after=4.0)
     assert code != 0 and "node estimator died" in text, text[-3000:]
+    (kept,) = tmp_path.glob(".run_*")  # a failed run keeps its parameter files, and says where
+    assert f"kept in {kept}" in text and (kept / "estimator.yaml").exists()
     volts = load(bag)["/dmr/wheel_voltage_cmd"]  # the bag is readable to the end
     assert volts[-1][1].effort[0] == 0.0 and volts[-1][1].effort[1] == 0.0  # the bridge sent 0 V
     assert any(abs(m.effort[0]) > 0.1 for _, m in volts)  # it had been driving
 
 
-def test_sigkill_of_the_recorder_leaves_a_recoverable_bag(tmp_path):
+def test_sigkill_of_the_recorder_leaves_a_recoverable_bag(tmp_path, foxglove_decode):
     code, _, bag = kill_mid_run(tmp_path, 4, "dmr_bringup.recorder", after=6.0)
     assert code != 0
     with pytest.raises(ValueError, match="bag recover"):
@@ -147,6 +160,14 @@ def test_sigkill_of_the_recorder_leaves_a_recoverable_bag(tmp_path):
     recovered = bag.with_name(bag.stem + ".recovered.mcap")
     poses = [t for topic, _, _, t in read_messages(recovered) if topic == "/vrpn_mocap/leader/pose"]
     assert len(poses) >= 40  # ~6 s at 10 Hz, less what the last flush held back
+    assert foxglove_decode(recovered)["/vrpn_mocap/leader/pose"]["count"] == len(poses)
+
+
+def test_a_positional_scenario_is_never_ignored(tmp_path):
+    result, bags = launch(tmp_path, "no_such_scenario", "--duration", "2", domain_offset=5, timeout=60)
+    assert result.returncode == 2 and "no_such_scenario" in result.stderr and not bags
+    result, bags = launch(tmp_path, "trial2_lane_change", "--scenario", "trial1_sinusoid", domain_offset=5, timeout=60)
+    assert result.returncode == 2 and "two scenarios" in result.stderr and not bags
 
 
 def test_bad_scenario_stops_before_any_node(tmp_path):
@@ -183,7 +204,7 @@ def test_report_of_a_bag_and_of_one_without_ground_truth(fast_runs, tmp_path):
     assert (tmp_path / "bare" / "report.md").read_text().count("![") == len(bare["figures"])
 
 
-def test_replay_into_a_fresh_estimator_reproduces_the_estimates(fast_runs):
+def test_replay_into_a_fresh_estimator_reproduces_the_estimates(fast_runs, foxglove_decode):
     _, bag = fast_runs[0]
     result = subprocess.run(
         [
@@ -217,6 +238,8 @@ def test_replay_into_a_fresh_estimator_reproduces_the_estimates(fast_runs):
     assert len(again) >= len(old) - 1 and len(old) > 150
     assert all(again[k] == old[k] for k in again if k in old)  # bit for bit, same seed, same inputs
     assert {t for t, *_ in read_messages(new)} == {"/dmr/velocity_estimate"}
+    assert set(foxglove_decode(new)) == {"/dmr/velocity_estimate"}
+    assert not list(bag.parent.glob(".replay_*"))
 
 
 def test_launch_replay_needs_a_dmr_bag(tmp_path, fast_runs):

@@ -3,7 +3,7 @@
 Layout (what rosbag2's MCAP storage plugin writes, so that `ros2 bag`, Foxglove and other
 readers open our bags): profile `ros2`; one schema per message type, named `pkg/msg/Type`, with
 encoding `ros2msg` and the full .msg text followed by each dependency's text, separated by a line
-of 80 `=` and `MSG: pkg/msg/Type`; one channel per topic with message encoding `cdr` and
+of 80 `=` and `MSG: pkg/Type` (see message_definition); one channel per topic with message encoding `cdr` and
 metadata `offered_qos_profiles` (YAML); messages with log and publish times in nanoseconds.
 """
 
@@ -18,6 +18,10 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+SEPARATOR = "=" * 80
+# rosbag2's own rules (rosbag2_cpp LocalMessageDefinitionSource): a field type is the first word of
+# a line, before any array suffix; primitives are not dependencies
+FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 PRIMITIVES = {
     "bool",
     "byte",
@@ -33,9 +37,7 @@ PRIMITIVES = {
     "int64",
     "uint64",
     "string",
-    "wstring",
 }
-SEPARATOR = "=" * 80
 
 
 def get_message(type_name: str):
@@ -56,32 +58,29 @@ def _share(package: str) -> Path:
 
 
 def message_definition(type_name: str) -> str:
-    """Full definition of `pkg/msg/Type` with its dependencies, as rosbag2 stores it."""
-    seen, order = set(), []
+    """Full definition of `pkg/msg/Type` with its dependencies, byte for byte as rosbag2 writes it.
 
-    def visit(full):
-        if full in seen:
-            return
-        seen.add(full)
-        pkg, _, name = full.split("/")
-        text = (_share(pkg) / "msg" / f"{name}.msg").read_text()
-        order.append((full, text))
-        for line in text.splitlines():
-            tokens = line.split("#", 1)[0].split()
-            if not tokens:
-                continue
-            base = re.sub(r"(<=\d+)|(\[.*\])", "", tokens[0])  # drop bounds and array suffixes
-            if base in PRIMITIVES:  # constants and defaults are always of primitive types
-                continue
-            dep_pkg, dep_name = base.split("/")[0] if "/" in base else pkg, base.split("/")[-1]
-            visit(f"{dep_pkg}/msg/{dep_name}")
+    The .msg text of the type, then, depth first and in sorted order at each level, each
+    dependency not yet written: a newline, 80 `=`, `MSG: pkg/Type` (the name as the field spells
+    it, `pkg/msg/Type` only for the top level) and its .msg text. Foxglove's parser matches the
+    `MSG:` names against the field types, so `MSG: std_msgs/msg/Header` is not decodable there.
+    """
+    seen = set()
 
-    visit(type_name)
-    main, *deps = order
-    parts = [main[1].rstrip("\n")]
-    for full, text in deps:
-        parts.append(f"{SEPARATOR}\nMSG: {full}\n{text.rstrip(chr(10))}")
-    return "\n".join(parts) + "\n"
+    def text_of(name: str) -> str:
+        pkg, *_, short = name.split("/")
+        text = (_share(pkg) / "msg" / f"{short}.msg").read_text()
+        deps = set()
+        for field_type in FIELD_TYPE.findall(text):
+            if field_type not in PRIMITIVES:
+                deps.add(field_type if "/" in field_type else f"{pkg}/{field_type}")
+        for dep in sorted(deps):
+            if dep not in seen:
+                seen.add(dep)
+                text += f"\n{SEPARATOR}\nMSG: {dep}\n" + text_of(dep)
+        return text
+
+    return text_of(type_name)
 
 
 def qos_yaml(profiles) -> str:
@@ -154,6 +153,24 @@ class BagWriter:
         self._file.close()
 
 
+def _reader(f, path):
+    """mcap's reader for an open bag file; a file that is not MCAP is a ValueError naming it."""
+    try:
+        return make_reader(f)
+    except Exception as exc:  # struct.error, EndOfFile, InvalidMagic: all mean "not MCAP"
+        size = Path(path).stat().st_size
+        what = "an empty file" if size == 0 else f"{size} bytes that do not start with MCAP's magic bytes"
+        raise ValueError(f"{path}: not an MCAP file: {what}") from exc
+
+
+def check_bag(path) -> None:
+    """A rosbag2 recording: an MCAP file of profile 'ros2'; ValueError naming the file if not."""
+    with open(path, "rb") as f:
+        profile = _reader(f, path).get_header().profile
+    if profile != "ros2":
+        raise ValueError(f"{path}: MCAP profile {profile!r}, not 'ros2': not a rosbag2 recording")
+
+
 def recover(path, output=None) -> dict:
     """Rewrite a bag whose recorder died (no summary, maybe a torn last chunk) into a complete,
     indexed MCAP. Returns counts; the original is kept unless output is the same path."""
@@ -161,6 +178,8 @@ def recover(path, output=None) -> dict:
     output = Path(output) if output else path.with_name(path.stem + ".recovered.mcap")
     schemas, channels, messages, error = {}, {}, [], None
     with open(path, "rb") as f:
+        _reader(f, path)  # starts as MCAP does
+        f.seek(0)
         try:
             for record in StreamReader(f, skip_magic=False, emit_chunks=False).records:
                 if isinstance(record, Schema):
@@ -188,9 +207,13 @@ def recover(path, output=None) -> dict:
 
 def read_metadata(path, name: str) -> dict | None:
     with open(path, "rb") as f:
-        for record in make_reader(f).iter_metadata():
-            if record.name == name:
-                return dict(record.metadata)
+        reader = _reader(f, path)
+        try:
+            for record in reader.iter_metadata():
+                if record.name == name:
+                    return dict(record.metadata)
+        except Exception as exc:
+            raise ValueError(f"{path}: not a complete MCAP file ({exc}); try `./dmr bag recover {path}`") from exc
     return None
 
 
@@ -198,7 +221,7 @@ def read_messages(path, topics=None):
     """(topic, schema name, CDR bytes, log_time ns) for every message, in log-time order.
     A bag without a summary (a crash) is read as a stream."""
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = _reader(f, path)
         try:
             for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
                 yield channel.topic, schema.name, message.data, message.log_time

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .closed_loop import simulate
+from .progress import Progress
 from .scenario import CASE_POSE_NOISE, PAPER_VELOCITY_NOISE, Noise, load_scenario
 
 CASES = ("measurement_noise", "unmodeled_dynamics", "parametric_uncertainty")
@@ -106,19 +107,14 @@ def run(seeds=3, duration=None, workers=None, progress=True):
     jobs = [(t, c, k, s, duration) for c in CASES for t in TRIALS for k in CONTROLLERS for s in range(1, seeds + 1)]
     results = {}
     start = time.perf_counter()
+    bar = Progress(len(jobs)) if progress else None
     with Pool(workers or os.cpu_count() or 1) as pool:
         for i, (key, value) in enumerate(pool.imap_unordered(_job, jobs), 1):
             results[key] = value
-            if progress:
-                done = int(30 * i / len(jobs))
-                print(
-                    f"\r[{'#' * done}{'.' * (30 - done)}] {i}/{len(jobs)} runs, {time.perf_counter() - start:5.0f} s",
-                    end="",
-                    file=sys.stderr,
-                    flush=True,
-                )
-    if progress:
-        print(file=sys.stderr)
+            if bar:
+                bar.update(i)
+    if bar:
+        bar.close()
     return results, time.perf_counter() - start
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import runpy
 import sys
 from pathlib import Path
@@ -86,12 +87,6 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("rest", nargs=argparse.REMAINDER)
     bench.set_defaults(func=_bench)
 
-    from . import launcher
-
-    launch = sub.add_parser("launch", help="start the DMR graph (sim or hardware)")
-    launcher.add_arguments(launch)
-    launch.set_defaults(func=launcher.main)
-
     bag = sub.add_parser("bag", help="bag tools")
     bag.add_argument("action", choices=["recover", "info"])
     bag.add_argument("file")
@@ -108,9 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--bag", metavar="OUT", help="write the run as an MCAP bag (for ./dmr report, replay, Foxglove)")
     simulate.set_defaults(func=_simulate)
 
-    sub.add_parser("tune", help="search SMC gains by differential evolution (the defaults' procedure)", add_help=False)
-    sub.add_parser("report", help="metrics, figures and a Markdown summary of a bag", add_help=False)
-    sub.add_parser("replay", help="republish a bag with its original timing (ros2 bag play)", add_help=False)
+    for name, (_, help_text) in OWN_PARSERS.items():  # listed here, parsed by their own modules
+        sub.add_parser(name, help=help_text, add_help=False)
 
     sub.add_parser("test", help="run the whole test suite (handled by ./dmr itself)")
     return parser
@@ -138,20 +132,21 @@ def _bag(args) -> int:
     return 0
 
 
+# subcommands with a parser of their own (module, help): their options may come in any order
+# around their positionals, which an argparse subparser cannot offer
+OWN_PARSERS = {
+    "launch": ("launcher", "start the DMR graph (sim, hardware, or replay of recorded inputs)"),
+    "tune": ("tune", "search SMC gains by differential evolution (the defaults' procedure)"),
+    "report": ("report", "metrics, figures and a Markdown summary of a bag"),
+    "replay": ("replay", "republish a bag with its original timing (ros2 bag play)"),
+}
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["tune"]:  # its own options
-        from .tune import main as tune
-
-        return tune(argv[1:])
-    if argv[:1] == ["replay"]:
-        from .replay import main as replay
-
-        return replay(argv[1:])
-    if argv[:1] == ["report"]:
-        from .report import main as report
-
-        return report(argv[1:])
+    if argv[:1] and argv[0] in OWN_PARSERS:
+        module = importlib.import_module(f".{OWN_PARSERS[argv[0]][0]}", __package__)
+        return module.main(argv[1:])
     args = build_parser().parse_args(argv)
     return args.func(args)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -45,6 +46,7 @@ SIM_NODES = [
     ("controller", "dmr_controller.controller_node"),
     ("xbee_bridge", "dmr_xbee_bridge.bridge_node"),
 ]
+DEFAULT_SCENARIO = "trial1_sinusoid"
 HARDWARE_SKIP = {"dmr_sim", "vicon_sim"}
 STOP_ORDER = ["xbee_bridge", "controller", "estimator", "trajectory_planner", "vicon_sim", "dmr_sim", "recorder"]
 
@@ -294,6 +296,7 @@ def run(args) -> int:
         signal.signal(signal.SIGINT, previous)
         node.destroy_node()
         rclpy.try_shutdown()
+    _tidy(work, code)
     if bag and Path(bag).exists():
         print(f"dmr: bag {bag}")
         try:
@@ -400,7 +403,7 @@ def run_replay(args) -> int:
     """`./dmr launch replay BAG --nodes estimator[,controller]`: the chosen nodes, with the
     parameters the bag was recorded with (or overridden), on the bag's simulated time; their new
     outputs go into a new bag beside the old one."""
-    from .bag import read_metadata
+    from .bag import check_bag, read_metadata
 
     bag = Path(args.scenario_or_bag).resolve()
     nodes = [n for n in (args.nodes or "").split(",") if n]
@@ -409,9 +412,10 @@ def run_replay(args) -> int:
         print(f"dmr launch replay: --nodes takes {', '.join(REPLAY_OUTPUTS)} (comma-separated)", file=sys.stderr)
         return 2
     try:
+        check_bag(bag)
         meta = read_metadata(bag, "dmr_run")
     except (OSError, ValueError) as exc:
-        print(f"dmr launch replay: {bag}: {exc}", file=sys.stderr)
+        print(f"dmr launch replay: {exc}", file=sys.stderr)
         return 2
     if not meta:
         print(
@@ -485,17 +489,29 @@ def run_replay(args) -> int:
         for name in [*nodes, "recorder"]:
             if name in children:
                 children[name].stop()
+    _tidy(work, code)
     print(f"dmr: new outputs of {', '.join(nodes)} in {out}")
     return code
 
 
+def _tidy(work: Path, code: int):
+    """The run's working files (pty link, parameter files) go when the run ended cleanly; after a
+    failure they stay, for whoever looks into it."""
+    if code == 0:
+        shutil.rmtree(work, ignore_errors=True)
+    else:
+        print(f"dmr: the run's parameter files are kept in {work}", file=sys.stderr, flush=True)
+
+
 def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument("mode", choices=["sim", "hardware", "replay"])
-    parser.add_argument("scenario_or_bag", nargs="?", help="replay: the bag to replay")
+    parser.add_argument(
+        "scenario_or_bag", nargs="?", metavar="SCENARIO|BAG", help="sim, hardware: the scenario (as --scenario); replay: the bag"
+    )
     parser.add_argument("--nodes", help="replay: nodes to run again on the recorded inputs (estimator, controller)")
     parser.add_argument("--set", nargs="+", metavar="NODE.PARAM:=VALUE", help="replay: override a parameter")
     parser.add_argument("--rate", type=float, default=1.0, help="replay: playback speed factor")
-    parser.add_argument("--scenario", default="trial1_sinusoid", help="a shipped scenario name or a YAML file")
+    parser.add_argument("--scenario", help=f"a shipped scenario name or a YAML file (default {DEFAULT_SCENARIO})")
     parser.add_argument("--controller", help="override the scenario's controller")
     parser.add_argument("--duration", type=float, help="seconds to run")
     parser.add_argument("--seed", type=int)
@@ -513,12 +529,19 @@ def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument("--settle", type=float, default=3.0, help="seconds between a connected graph and the start")
 
 
-def main(args) -> int:
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="dmr launch", description="Start the DMR graph: sim, hardware, or replay of a bag's inputs.")
+    add_arguments(parser)
+    args = parser.parse_intermixed_args(argv)
     if args.mode == "replay":
         if not args.scenario_or_bag:
             print("dmr launch replay: BAG is required", file=sys.stderr)
             return 2
         return run_replay(args)
+    if args.scenario and args.scenario_or_bag and args.scenario != args.scenario_or_bag:
+        print(f"dmr launch: two scenarios given ({args.scenario_or_bag} and --scenario {args.scenario}): give one", file=sys.stderr)
+        return 2
+    args.scenario = args.scenario or args.scenario_or_bag or DEFAULT_SCENARIO
     if args.mode == "hardware" and not args.port:
         print("dmr launch hardware: --port DEV is required (the XBee adapter, e.g. /dev/ttyUSB0)", file=sys.stderr)
         return 2

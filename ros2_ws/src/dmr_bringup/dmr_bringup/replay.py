@@ -17,7 +17,7 @@ import threading
 import time
 import tty
 
-from .bag import get_message, read_messages
+from .bag import check_bag, get_message, read_messages
 
 LATCHED = {"/dmr/trajectory", "/dmr/start"}
 
@@ -34,15 +34,7 @@ def _parse_remaps(items):
 
 def load_plan(path, topics=None, exclude=(), start_offset=0.0, duration=None):
     """[(log_time ns, topic, type, data)] in log-time order, filtered; ValueError with a clear reason."""
-    from mcap.reader import make_reader
-
-    try:
-        with open(path, "rb") as f:
-            profile = make_reader(f).get_header().profile
-    except Exception as exc:
-        raise ValueError(f"{path}: not an MCAP file ({exc})") from exc
-    if profile != "ros2":
-        raise ValueError(f"{path}: MCAP profile {profile!r}, not 'ros2': not a rosbag2 recording")
+    check_bag(path)
     items = list(read_messages(path))
     if not items:
         raise ValueError(f"{path}: the bag holds no messages")

@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .analysis import bag_metrics, load, series  # noqa: E402
+from .bag import check_bag
 
 
 def _save(fig, path):
@@ -88,6 +89,7 @@ def figures(rec, out: Path) -> list[str]:
 
 
 def report(bag, out, transient=10.0) -> dict:
+    check_bag(bag)  # before any folder is made for it
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     msgs = load(bag)  # decoded once for the series, the metrics and the link statistics

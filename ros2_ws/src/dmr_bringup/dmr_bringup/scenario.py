@@ -118,11 +118,25 @@ def _sub(cls, key, values):
     return cls(**out)
 
 
+def _check_finite(value, key: str):
+    """Every number anywhere in the scenario is finite (YAML's .nan and .inf are numbers too):
+    the error names the key as the user wrote it, before any model sees the value."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, f"{key}.{k}" if key else str(k))
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _check_finite(v, f"{key}[{i}]")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"scenario key '{key}' must be finite, got {value}")
+
+
 def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
     """Validate a scenario mapping and fill in the case defaults."""
     if not isinstance(data, dict):
-        raise ValueError(f"a scenario must be a YAML mapping, got {type(data).__name__}")
+        raise ValueError(f"a scenario must be a YAML mapping, got {'an empty file' if data is None else type(data).__name__}")
     check_fields(Scenario, data, "unknown scenario key(s)")
+    _check_finite(data, "")
     if "trajectory" not in data or not isinstance(data["trajectory"], dict):
         raise ValueError("scenario key 'trajectory' is required and must be a mapping with a 'type'")
     case = data.get("case", "measurement_noise")
@@ -174,9 +188,13 @@ def load_scenario(name_or_path: str) -> Scenario:
         shipped = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
         raise FileNotFoundError(f"no scenario {name_or_path!r}; shipped: {shipped}")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a UTF-8 text file (byte {exc.start}): a scenario is a YAML file") from exc
     except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: not valid YAML: {exc}") from exc
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ValueError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}") from exc
     try:
         return parse_scenario(data, name=path.stem)
     except ValueError as exc:

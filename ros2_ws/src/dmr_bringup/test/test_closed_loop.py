@@ -177,3 +177,11 @@ def test_report_metrics_equal_simulate_for_the_same_run(tmp_path):
             assert ours[key][k] == pytest.approx(v, rel=1e-9, abs=1e-12), (key, k)
     assert ours["saturation_fraction"] == pytest.approx(theirs["saturation_fraction"])
     assert len(out["figures"]) == 6
+
+
+def test_simulate_bag_decodes_in_foxglove(tmp_path, foxglove_decode):
+    from dmr_bringup.analysis import write_bag
+
+    bag = write_bag(run("trial1_sinusoid", duration=3.0), tmp_path / "run.mcap")
+    topics = foxglove_decode(bag)
+    assert {"/dmr/velocity_estimate", "/dmr/ground_truth/leader", "/dmr/reference"} <= set(topics)

@@ -79,6 +79,7 @@ class TrajectoryPlanner(Node):
 
     def _publish_plan(self):
         msg = MultiDOFJointTrajectory()
+        msg.header.stamp = self.get_clock().now().to_msg()  # when it was planned; time_from_start counts from /dmr/start
         msg.header.frame_id = "world"
         msg.joint_names = list(JOINTS)
         n = int(round(self.cfg["duration"] / self.period)) + 1

@@ -28,6 +28,9 @@ class Param:
     description: str
     check: Callable[[object], bool] | None = None
     requirement: str = ""  # what check() demands, for the error message
+    # accept any ROS type and convert (e.g. str, so that `-p api_mode:=2`, an INTEGER on the
+    # command line, means the same as '2')
+    coerce: Callable[[object], object] | None = None
 
 
 def positive(value) -> bool:
@@ -46,11 +49,15 @@ def declare_params(node, params: list[Param]) -> dict:
     """Declare and validate; returns {name: value}. Raises ParameterError naming the parameter."""
     values = {}
     for p in params:
-        descriptor = ParameterDescriptor(description=f"{p.description}" + (f" ({p.requirement})" if p.requirement else ""))
+        descriptor = ParameterDescriptor(
+            description=f"{p.description}" + (f" ({p.requirement})" if p.requirement else ""), dynamic_typing=p.coerce is not None
+        )
         try:
             value = node.declare_parameter(p.name, p.default, descriptor).value
         except Exception as exc:  # rclpy raises InvalidParameterTypeException and friends
             raise ParameterError(f"parameter '{p.name}': {exc}") from exc
+        if p.coerce is not None:
+            value = p.coerce(value)
         if p.check is not None and not p.check(value):
             raise ParameterError(f"parameter '{p.name}' = {value!r} is invalid: must be {p.requirement or 'valid'}")
         values[p.name] = value

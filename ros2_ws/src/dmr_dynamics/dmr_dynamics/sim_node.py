@@ -47,11 +47,12 @@ PARAMS = [
     Param(
         "api_mode",
         "2",
-        "XBee API mode of the link: '1', '2' or 'transparent'",
+        "XBee API mode of the link: 1, 2 or transparent",
         lambda v: v in ("1", "2", "transparent"),
-        "'1', '2' or 'transparent'",
+        "1, 2 or transparent",
+        str,
     ),
-    Param("robot_address", "0x0013A200400A0127", "64-bit XBee address of the simulated leader"),
+    Param("robot_address", "0x0013A200400A0127", "64-bit XBee address of the simulated leader", coerce=str),
     Param(
         "initial_pose",
         [0.0, 0.0, 0.0, 0.0],

@@ -147,7 +147,7 @@ def test_reconnects_when_the_far_end_returns(link, ros, wait_for, spawn, tmp_pat
     assert "reopening" in link["bridge"].output()
 
 
-@pytest.mark.parametrize("param,value", [("rate_hz", "-1.0"), ("api_mode", "'3'"), ("dest_address", "'xyz'")])
+@pytest.mark.parametrize("param,value", [("rate_hz", "-1.0"), ("api_mode", "3"), ("dest_address", "'xyz'")])
 def test_bad_parameter_stops_startup_naming_it(spawn, param, value):
     bridge = spawn("dmr_xbee_bridge.bridge_node", "--ros-args", "-p", "port:=/nonexistent", "-p", f"{param}:={value}")
     assert bridge.wait(30) == 2

@@ -1,0 +1,75 @@
+"""Every command that takes a file, fed the files users mistype: one clear line naming the file
+and what is wrong, a non-zero exit, no traceback. In-process through the CLI's own entry point."""
+
+import pytest
+
+from dmr_bringup.analysis import write_bag
+from dmr_bringup.cli import main
+from dmr_bringup.closed_loop import simulate
+from dmr_bringup.scenario import SCENARIO_DIR, load_scenario
+
+BAG_COMMANDS = {
+    "report": lambda f: ["report", f],
+    "bag info": lambda f: ["bag", "info", f],
+    "bag recover": lambda f: ["bag", "recover", f],
+    "replay": lambda f: ["replay", f],
+    "launch replay": lambda f: ["launch", "replay", f, "--nodes", "estimator"],
+}
+SCENARIO_COMMANDS = {
+    "simulate": lambda f: ["simulate", f],
+    "launch sim": lambda f: ["launch", "sim", f, "--no-record"],
+    "launch sim --scenario": lambda f: ["launch", "sim", "--scenario", f, "--no-record"],
+}
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad")
+    bag = write_bag(simulate(load_scenario("trial1_sinusoid").with_(duration=2.0)), d / "good.mcap")
+    yaml_text = (SCENARIO_DIR / "trial1_sinusoid.yaml").read_bytes()
+    made = {
+        "empty": b"",
+        "three bytes": b"abc",
+        "binary": bytes(range(256)) * 8,
+        "truncated bag": bag.read_bytes()[:3000],
+        "truncated scenario": yaml_text[: yaml_text.index(b"{") + 8],
+        "latin-1 scenario": "name: caf\u00e9\n".encode("latin-1"),
+        "nan scenario": b"trajectory: {type: line, speed: .nan, polar_origin: [-2.0, 0.0]}\n",
+    }
+    paths = {}
+    for name, data in made.items():
+        paths[name] = d / (name.replace(" ", "_") + (".yaml" if "scenario" in name else ".mcap"))
+        paths[name].write_bytes(data)
+    paths["a scenario"] = SCENARIO_DIR / "trial1_sinusoid.yaml"
+    paths["a bag"] = bag
+    return paths
+
+
+def one_clear_line(capsys, argv, path):
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code != 0, argv
+    assert len(err.splitlines()) == 1 and str(path) in err and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("command", BAG_COMMANDS)
+@pytest.mark.parametrize("kind,says", [("empty", "empty file"), ("three bytes", "not an MCAP file"), ("binary", "not an MCAP file"),
+                                       ("a scenario", "not an MCAP file"), ("truncated bag", "")])  # fmt: skip
+def test_bag_commands_on_bad_files(files, capsys, command, kind, says):
+    if command == "bag recover" and kind == "truncated bag":
+        pytest.skip("a truncated bag is what recover is for")
+    err = one_clear_line(capsys, BAG_COMMANDS[command](str(files[kind])), files[kind])
+    assert says in err
+
+
+@pytest.mark.parametrize("command", SCENARIO_COMMANDS)
+@pytest.mark.parametrize("kind,says", [("empty", "empty file"), ("binary", "not a UTF-8 text file"), ("a bag", "not a UTF-8 text file"),
+                                       ("truncated scenario", "not valid YAML"), ("latin-1 scenario", "not a UTF-8 text file"),
+                                       ("nan scenario", "'trajectory.speed' must be finite")])  # fmt: skip
+def test_scenario_commands_on_bad_files(files, capsys, command, kind, says):
+    path = files[kind].with_suffix(".yaml") if kind in ("empty", "binary", "a bag") else files[kind]
+    if path != files[kind]:
+        path.write_bytes(files[kind].read_bytes())
+    err = one_clear_line(capsys, SCENARIO_COMMANDS[command](str(path)), path)
+    assert says in err
