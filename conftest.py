@@ -122,9 +122,10 @@ def foxglove_decode():
     import json
     import shutil
 
+    from dmr_common.topics import message_class
     from rclpy.serialization import deserialize_message
 
-    from dmr_bringup.bag import get_message, read_messages
+    from dmr_bringup.bag import read_messages
 
     if shutil.which("node") is None or shutil.which("npm") is None:
         pytest.skip("the Foxglove oracle needs Node.js 18+ and npm (Debian: apt install nodejs npm)")
@@ -146,7 +147,7 @@ def foxglove_decode():
             assert entry["errors"] == 0, (topic, entry["error"])
             assert entry["count"] == n, (topic, entry["count"], n)
             type_name, data = first[topic]
-            assert entry["first"] == _as_plain(deserialize_message(data, get_message(type_name))), topic
+            assert entry["first"] == _as_plain(deserialize_message(data, message_class(type_name))), topic
         return topics
 
     return decode

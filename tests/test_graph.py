@@ -10,11 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dmr_common.topics import TOPICS
 
 from dmr_bringup.analysis import bag_metrics, load
 from dmr_bringup.bag import read_messages
 from dmr_bringup.closed_loop import simulate
-from dmr_bringup.recorder import PERIODIC_TOPICS, TOPICS
+from dmr_bringup.recorder import PERIODIC_TOPICS
 from dmr_bringup.scenario import load_scenario
 
 DOMAIN = 10 + os.getpid() % 80  # this session's own graph; each launch below adds to it
@@ -78,7 +79,7 @@ def test_bag_holds_every_topic_with_plausible_counts(fast_runs):
     _, bag = fast_runs[0]
     counts = {}
     for topic, type_name, _, _ in read_messages(bag):
-        assert type_name == TOPICS[topic]
+        assert type_name == TOPICS[topic].type
         counts[topic] = counts.get(topic, 0) + 1
     for topic in PERIODIC_TOPICS:
         assert 190 <= counts.get(topic, 0) <= 215, (topic, counts)  # 20 s at 10 Hz
@@ -112,7 +113,7 @@ def test_bag_opens_with_independent_readers(fast_runs):
         m = 0
         for connection, _, raw in reader.messages():
             msg = reader.deserialize(raw, connection.msgtype)
-            assert connection.msgtype == TOPICS[connection.topic]
+            assert connection.msgtype == TOPICS[connection.topic].type
             if connection.topic == "/vrpn_mocap/leader/pose":
                 assert msg.header.frame_id == "world"
             m += 1
@@ -168,6 +169,47 @@ def test_a_positional_scenario_is_never_ignored(tmp_path):
     assert result.returncode == 2 and "no_such_scenario" in result.stderr and not bags
     result, bags = launch(tmp_path, "trial2_lane_change", "--scenario", "trial1_sinusoid", domain_offset=5, timeout=60)
     assert result.returncode == 2 and "two scenarios" in result.stderr and not bags
+
+
+def test_running_graph_matches_its_description(tmp_path, ros, wait_for):
+    """Every node's actual publishers and subscriptions (the DMR topics; /clock aside: every
+    sim-time node subscribes it) are those dmr_bringup.graph says."""
+    from dmr_common.topics import CLOCK
+
+    from dmr_bringup.graph import NODES
+
+    cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--duration", "20", "--record", str(tmp_path),
+           "--domain-id", os.environ["ROS_DOMAIN_ID"]]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in proc.stdout:
+            if line.startswith("dmr: started"):
+                break
+        ours = set(TOPICS) - {CLOCK.name}
+
+        def actual(query, name):
+            return {t for t, _ in query(name, "/")} & ours
+
+        def matches():
+            try:
+                return all(
+                    actual(ros.get_publisher_names_and_types_by_node, n.name) == {t.name for t in n.publishes} & ours
+                    and actual(ros.get_subscriber_names_and_types_by_node, n.name) == {t.name for t in n.subscribes} & ours
+                    for n in NODES
+                )
+            except Exception:  # a node not discovered yet
+                return False
+
+        assert wait_for(matches, 15, spin=ros), {
+            n.name: (
+                sorted(actual(ros.get_publisher_names_and_types_by_node, n.name)),
+                sorted(actual(ros.get_subscriber_names_and_types_by_node, n.name)),
+            )
+            for n in NODES
+        }
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
 
 
 def test_bad_scenario_stops_before_any_node(tmp_path):

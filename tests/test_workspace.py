@@ -1,5 +1,6 @@
 """The workspace builds as ROS 2 packages, the code is lint-clean, and ./dmr dispatches."""
 
+import ast
 import os
 import shutil
 import subprocess
@@ -10,7 +11,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ["dmr_bringup", "dmr_controller", "dmr_dynamics", "dmr_estimator", "dmr_xbee_bridge"]
+PACKAGES = sorted(p.name for p in (REPO / "ros2_ws/src").iterdir() if (p / "package.xml").is_file())
 BIN = Path(sys.executable).parent
 
 
@@ -52,8 +53,58 @@ def test_package_manifest(package):
     assert root.get("format") == "3"
     assert root.findtext("name") == package
     assert root.find("export/build_type").text == "ament_python"
-    assert root.findall("exec_depend"), "dependencies are declared"
     assert (REPO / "ros2_ws/src" / package / "resource" / package).is_file()
+
+
+ROS_PACKAGES = {"rclpy", "builtin_interfaces", "rcl_interfaces", "launch", "launch_ros", "ament_index_python"}
+PYTHON_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml", "serial": "python3-serial"}
+
+
+def imported_packages(package: str) -> set[str]:
+    """Top-level names a package's own code imports (not its tests or benchmarks), anywhere in a file."""
+    names = set()
+    root = REPO / "ros2_ws/src" / package
+    for path in [*(root / package).rglob("*.py"), *(root / "launch").glob("*.py")]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names.add(node.module.split(".")[0])
+    return names - {package}
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_package_xml_declares_what_the_code_imports(package):
+    root = ET.parse(REPO / "ros2_ws/src" / package / "package.xml").getroot()
+    declared = {e.text for e in root.findall("exec_depend")}
+    used = {
+        PYTHON_KEYS.get(n, n)
+        for n in imported_packages(package)
+        if n in PACKAGES or n in ROS_PACKAGES or n.endswith("_msgs") or n in PYTHON_KEYS
+    }
+    assert declared == used, f"missing from package.xml: {sorted(used - declared)}; declared, not imported: {sorted(declared - used)}"
+
+
+def test_workspace_dependencies_point_one_way():
+    """No cycle among the workspace packages: the common helpers and the model at the bottom."""
+    deps = {p: imported_packages(p) & set(PACKAGES) for p in PACKAGES}
+    order = []
+    while deps:
+        ready = sorted(p for p, d in deps.items() if d <= set(order))
+        assert ready, f"import cycle among {sorted(deps)}: {deps}"
+        order += ready
+        for p in ready:
+            del deps[p]
+    assert order[:2] == ["dmr_common", "dmr_dynamics"] and order[-1] == "dmr_bringup", order
+    assert not imported_packages("dmr_dynamics") & {"rclpy", *PACKAGES}, "the model is pure math"
+
+
+def test_console_scripts_are_the_graph_nodes():
+    from dmr_bringup.graph import NODES
+
+    for spec in NODES:
+        setup_py = (REPO / "ros2_ws/src" / spec.package / "setup.py").read_text()
+        assert f'"{spec.executable} = {spec.module}:main"' in setup_py, spec
 
 
 def test_ruff_clean():

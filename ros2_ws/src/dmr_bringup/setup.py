@@ -11,7 +11,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/scenarios", glob("dmr_bringup/scenarios/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
@@ -19,11 +18,16 @@ setup(
     zip_safe=True,
     maintainer="DMR maintainers",
     maintainer_email="maintainers@dmr.invalid",
-    description=("Launcher and CLI, configuration and scenarios, MCAP recorder, replay, reports and benchmarks for DMR."),
+    description=(
+        "The DMR graph: its description, launcher and CLI, scenarios, the simulation nodes dmr_sim and vicon_sim, "
+        "MCAP recorder, replay, reports and benchmarks."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "recorder = dmr_bringup.recorder:main",
+            "dmr_sim = dmr_bringup.sim_node:main",
+            "vicon_sim = dmr_bringup.vicon_sim_node:main",
             "dmr = dmr_bringup.cli:main",
         ],
     },

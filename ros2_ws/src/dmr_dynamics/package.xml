@@ -3,18 +3,11 @@
 <package format="3">
   <name>dmr_dynamics</name>
   <version>0.1.0</version>
-  <description>DMR dynamics model (M, V, B, A, J, reduced dynamics (9)), plant integrator, and the simulation nodes dmr_sim and vicon_sim.</description>
+  <description>DMR dynamics model (M, V, B, A, J, reduced dynamics (9)), plant integrator and mocap measurement model: pure math.</description>
   <maintainer email="maintainers@dmr.invalid">DMR maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "dmr_dynamics"
@@ -11,20 +9,11 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="DMR maintainers",
     maintainer_email="maintainers@dmr.invalid",
-    description=(
-        "DMR dynamics model (M, V, B, A, J, reduced dynamics (9)), plant integrator, and the simulation nodes dmr_sim and vicon_sim."
-    ),
+    description=("DMR dynamics model (M, V, B, A, J, reduced dynamics (9)), plant integrator and mocap measurement model: pure math."),
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "dmr_sim = dmr_dynamics.sim_node:main",
-            "vicon_sim = dmr_dynamics.vicon_sim_node:main",
-        ],
-    },
 )

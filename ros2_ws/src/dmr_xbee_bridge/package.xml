@@ -7,12 +7,10 @@
   <maintainer email="maintainers@dmr.invalid">DMR maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>dmr_dynamics</exec_depend>
   <exec_depend>python3-serial</exec_depend>
-  <exec_depend>rclpy</exec_depend>
+  <exec_depend>dmr_common</exec_depend>
+  <exec_depend>dmr_dynamics</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -12,11 +12,12 @@ import bisect
 import math
 
 import numpy as np
+from dmr_common import topics as T
+from dmr_common.conversions import quaternion_to_yaw, seconds_to_stamp, stamp_seconds, twist_covariance, yaw_to_quaternion
+from dmr_common.topics import message_class
 from rclpy.serialization import deserialize_message
 
-from dmr_dynamics.node_utils import quaternion_to_yaw, stamp_seconds
-
-from .bag import get_message, read_messages
+from .bag import read_messages
 from .closed_loop import compute_metrics
 
 
@@ -28,7 +29,7 @@ def load(path):
     """{topic: [(stamp seconds, message), ...]} sorted by stamp."""
     out = {}
     for topic, type_name, data, _ in read_messages(path):
-        msg = deserialize_message(data, get_message(type_name))
+        msg = deserialize_message(data, message_class(type_name))
         if hasattr(msg, "header"):
             out.setdefault(topic, []).append((_stamp(msg), msg))
     for items in out.values():
@@ -50,10 +51,10 @@ def _at(items, t, tolerance=0.2):
 def series(path, msgs=None) -> dict:
     """Per control period arrays; `msgs` is load(path) when the caller already has it."""
     msgs = load(path) if msgs is None else msgs
-    refs = msgs.get("/dmr/reference", [])
+    refs = msgs.get(T.REFERENCE.name, [])
     if not refs:
         raise ValueError(f"{path}: no /dmr/reference messages: nothing to compare against")
-    truth_topic = "/dmr/ground_truth/leader" if msgs.get("/dmr/ground_truth/leader") else "/vrpn_mocap/leader/pose"
+    truth_topic = T.TRUTH_LEADER.name if msgs.get(T.TRUTH_LEADER.name) else T.LEADER_POSE.name
     rows = []
     for t, ref in refs:
         truth = _at(msgs.get(truth_topic, []), t)
@@ -61,13 +62,13 @@ def series(path, msgs=None) -> dict:
             continue
         pose = truth.pose.pose if hasattr(truth.pose, "pose") else truth.pose
         p = ref.points[0]
-        est = _at(msgs.get("/dmr/velocity_estimate", []), t)
-        meas = _at(msgs.get("/vrpn_mocap/leader/twist", []), t)
-        volt = _at(msgs.get("/dmr/wheel_voltage_cmd", []), t)
+        est = _at(msgs.get(T.VELOCITY_ESTIMATE.name, []), t)
+        meas = _at(msgs.get(T.LEADER_TWIST.name, []), t)
+        volt = _at(msgs.get(T.WHEEL_VOLTAGE.name, []), t)
         v1 = truth.twist.twist.linear.x if hasattr(truth, "twist") else math.nan
         w1 = truth.twist.twist.angular.z if hasattr(truth, "twist") else math.nan
         u = list(volt.effort) if volt is not None and len(volt.effort) == 2 else [0.0, 0.0]
-        foll = _at(msgs.get("/dmr/ground_truth/follower", []) or msgs.get("/vrpn_mocap/follower/pose", []), t)
+        foll = _at(msgs.get(T.TRUTH_FOLLOWER.name, []) or msgs.get(T.FOLLOWER_POSE.name, []), t)
         fpose = None if foll is None else (foll.pose.pose if hasattr(foll.pose, "pose") else foll.pose)
         cov = est.twist.covariance if est else [math.nan] * 36
         x2_d, y2_d = p.transforms[1].translation.x, p.transforms[1].translation.y
@@ -133,7 +134,7 @@ def link_statistics(msgs) -> dict:
     """The bridge's last link report (/diagnostics, 'xbee_bridge: link') in load()'s output, as
     numbers where they are."""
     last = {}
-    for _, msg in msgs.get("/diagnostics", []):
+    for _, msg in msgs.get(T.DIAGNOSTICS.name, []):
         for status in msg.status:
             if status.name == "xbee_bridge: link":
                 last = {kv.key: kv.value for kv in status.values}
@@ -173,57 +174,46 @@ def write_bag(result, path, h1=0.05, h2=0.05):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-    from dmr_controller.messages import _transform
-    from dmr_dynamics.node_utils import seconds_to_stamp
+    from dmr_controller.messages import JOINTS, pose_transform
 
     from .bag import BagWriter
 
     s = result.series
     bag = BagWriter(path)
-    types = {
-        "/dmr/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
-        "/dmr/ground_truth/leader": "nav_msgs/msg/Odometry",
-        "/dmr/ground_truth/follower": "nav_msgs/msg/Odometry",
-        "/dmr/velocity_estimate": "geometry_msgs/msg/TwistWithCovarianceStamped",
-        "/vrpn_mocap/leader/twist": "geometry_msgs/msg/TwistStamped",
-        "/dmr/wheel_voltage_cmd": "sensor_msgs/msg/JointState",
-    }
-    for topic, type_name in types.items():
-        bag.add_topic(topic, type_name)
+    for topic in (T.REFERENCE, T.TRUTH_LEADER, T.TRUTH_FOLLOWER, T.VELOCITY_ESTIMATE, T.LEADER_TWIST, T.WHEEL_VOLTAGE):
+        bag.add_topic(topic.name, topic.type)
     for k, t in enumerate(s["t"]):
         stamp, ns = seconds_to_stamp(float(t)), int(round(float(t) * 1e9))
-        ref = MultiDOFJointTrajectory(joint_names=["leader", "follower"])
+        ref = MultiDOFJointTrajectory(joint_names=list(JOINTS))
         ref.header.stamp = stamp
         th1_d, th2_d = float(s["th1_d"][k]), float(s["th2_d"][k])
         x2_d = s["x_d"][k] - h2 * math.cos(th2_d) - h1 * math.cos(th1_d)
         y2_d = s["y_d"][k] - h2 * math.sin(th2_d) - h1 * math.sin(th1_d)
         point = MultiDOFJointTrajectoryPoint()
-        point.transforms = [_transform(s["x_d"][k], s["y_d"][k], th1_d), _transform(x2_d, y2_d, th2_d)]
+        point.transforms = [pose_transform(s["x_d"][k], s["y_d"][k], th1_d), pose_transform(x2_d, y2_d, th2_d)]
         point.time_from_start.sec, point.time_from_start.nanosec = stamp.sec, stamp.nanosec
         ref.points = [point]
-        msgs = [("/dmr/reference", ref)]
+        msgs = [(T.REFERENCE.name, ref)]
         for topic, (x, y, yaw), (v, w) in (
-            ("/dmr/ground_truth/leader", (s["x"][k], s["y"][k], s["th1"][k]), (s["v1"][k], s["w1"][k])),
-            ("/dmr/ground_truth/follower", (s["x2"][k], s["y2"][k], s["th2"][k]), (0.0, 0.0)),
+            (T.TRUTH_LEADER.name, (s["x"][k], s["y"][k], s["th1"][k]), (s["v1"][k], s["w1"][k])),
+            (T.TRUTH_FOLLOWER.name, (s["x2"][k], s["y2"][k], s["th2"][k]), (0.0, 0.0)),
         ):
             odom = Odometry()
             odom.header.stamp = stamp
-            odom.header.frame_id = "world"
+            odom.header.frame_id = T.WORLD_FRAME
             odom.pose.pose = _pose(x, y, yaw)
             odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(v), float(w)
             msgs.append((topic, odom))
         est = TwistWithCovarianceStamped()
         est.header.stamp = stamp
         est.twist.twist.linear.x, est.twist.twist.angular.z = float(s["v_est"][k]), float(s["w_est"][k])
-        cov = [0.0] * 36
-        cov[0], cov[5], cov[30], cov[35] = (float(s["cov_vv"][k]), float(s["cov_vw"][k]), float(s["cov_vw"][k]), float(s["cov_ww"][k]))
-        est.twist.covariance = cov
+        est.twist.covariance = twist_covariance(((s["cov_vv"][k], s["cov_vw"][k]), (s["cov_vw"][k], s["cov_ww"][k])))
         meas = TwistStamped()
         meas.header.stamp = stamp
         meas.twist.linear.x, meas.twist.angular.z = float(s["v_meas"][k]), float(s["w_meas"][k])
-        volt = JointState(name=["right_wheel", "left_wheel"], effort=[float(s["u_r"][k]), float(s["u_l"][k])])
+        volt = JointState(name=list(T.WHEELS), effort=[float(s["u_r"][k]), float(s["u_l"][k])])
         volt.header.stamp = stamp
-        msgs += [("/dmr/velocity_estimate", est), ("/vrpn_mocap/leader/twist", meas), ("/dmr/wheel_voltage_cmd", volt)]
+        msgs += [(T.VELOCITY_ESTIMATE.name, est), (T.LEADER_TWIST.name, meas), (T.WHEEL_VOLTAGE.name, volt)]
         for topic, msg in msgs:
             bag.write(topic, serialize_message(msg), ns)
     bag.close()
@@ -235,5 +225,6 @@ def _pose(x, y, yaw):
 
     p = Pose()
     p.position.x, p.position.y = float(x), float(y)
-    p.orientation.z, p.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    o = p.orientation
+    o.x, o.y, o.z, o.w = yaw_to_quaternion(float(yaw))
     return p

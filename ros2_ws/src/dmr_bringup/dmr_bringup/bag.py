@@ -40,14 +40,6 @@ PRIMITIVES = {
 }
 
 
-def get_message(type_name: str):
-    """The Python class of `pkg/msg/Type`."""
-    import importlib
-
-    pkg, _, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
-
-
 def _share(package: str) -> Path:
     try:
         from ament_index_python.packages import get_package_share_directory

@@ -27,7 +27,7 @@ import numpy as np
 
 from .closed_loop import simulate
 from .progress import Progress
-from .scenario import CASE_POSE_NOISE, PAPER_VELOCITY_NOISE, Noise, load_scenario
+from .scenario import CASE_POSE_NOISE, PAPER_VELOCITY_NOISE, MocapNoise, load_scenario
 
 CASES = ("measurement_noise", "unmodeled_dynamics", "parametric_uncertainty")
 TRIALS = ("trial1_sinusoid", "trial2_lane_change", "trial3_waypoints")
@@ -93,7 +93,7 @@ def _job(args):
         case=case,
         controller=controller,
         seed=seed,
-        noise=Noise(pos, head, *PAPER_VELOCITY_NOISE),
+        noise=MocapNoise(pos, head, *PAPER_VELOCITY_NOISE),
         **({"duration": duration} if duration else {}),
     )
     try:

@@ -32,15 +32,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dmr_controller import make_controller
-from dmr_controller.base import Observation, wrap
-from dmr_controller.trajectory import make_trajectory
-from dmr_dynamics.model import DMRModel
+from dmr_controller.base import Observation
+from dmr_dynamics.mocap import Mocap
 from dmr_dynamics.plant import Plant
-from dmr_estimator.particle_filter import ParticleFilter, PFConfig
-from dmr_xbee_bridge.motor import MotorMap
+from dmr_estimator.particle_filter import ParticleFilter
 
-from .scenario import Scenario
+from .scenario import RunSetup, Scenario, run_setup
 
 PLANT_SUBSTEP = 0.01  # s; RK4: within 1e-5 m of a 1 ms sub-step over a scenario, Coulomb friction included (test)
 
@@ -103,8 +100,8 @@ class MeasuredVelocity:
 class FilteredVelocity:
     """Velocity source `particle_filter`: Algorithm 1 on the nominal model."""
 
-    def __init__(self, scenario: Scenario, nominal):
-        self.filter = ParticleFilter(nominal, pf_config(scenario), seed=scenario.seed + 1)
+    def __init__(self, setup: RunSetup):
+        self.filter = ParticleFilter(setup.nominal, setup.pf, seed=setup.filter_seed)
         self.covariance = np.zeros((2, 2))
 
     def update(self, t, obs, measured, applied_voltage):
@@ -114,46 +111,20 @@ class FilteredVelocity:
         return estimate.v, estimate.w
 
 
-def pf_config(scenario: Scenario) -> PFConfig:
-    """The filter's noise model from the scenario's noise, plus its `estimator_params` overrides."""
-    n = scenario.noise
-    base = {
-        "sigma_v": max(n.velocity, 1e-3),
-        "sigma_w": max(n.yaw_rate, 1e-3),
-        "sigma_position": max(n.position, 5e-4),
-        "sigma_heading": max(n.heading, 2e-3),
-    }
-    return PFConfig(**{**base, **scenario.estimator_params})
-
-
-def make_velocity_source(scenario: Scenario, nominal):
-    if scenario.estimator == "particle_filter":
-        return FilteredVelocity(scenario, nominal)
+def make_velocity_source(setup: RunSetup):
+    if setup.scenario.estimator == "particle_filter":
+        return FilteredVelocity(setup)
     return MeasuredVelocity()
 
 
 def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimResult:
-    true_params, nominal = scenario.params()
-    traj = make_trajectory(scenario.trajectory, scenario.duration, nominal.h1, nominal.h2)
-    traj.check_plan()
-    rng = np.random.default_rng(scenario.seed)
-    model = DMRModel(nominal)
-    controller = make_controller(scenario.controller, model, traj.origin, scenario.controller_params)
-    motor = MotorMap(nominal.motor_gain, nominal.motor_damping, nominal.r, nominal.b, nominal.voltage_limit)
-
-    ref0 = traj.sample(0.0)
-    off = scenario.initial_offset
-    x1, y1, th1 = ref0.x + off.x, ref0.y + off.y, ref0.th1 + off.theta
-    th2 = ref0.th2 + off.theta
-    q0 = (
-        x1 - true_params.h2 * math.cos(th2) - true_params.h1 * math.cos(th1),
-        y1 - true_params.h2 * math.sin(th2) - true_params.h1 * math.sin(th1),
-        th2,
-        th1,
-    )
-    plant = Plant(true_params, scenario.effects(), q0=q0, z0=(0.0, 0.0), substep=plant_substep)
-    source = make_velocity_source(scenario, nominal)
-    noise = scenario.noise
+    setup = run_setup(scenario)
+    traj = setup.trajectory
+    controller = setup.controller()
+    motor = setup.motor
+    plant = Plant(setup.true, setup.effects, q0=setup.q0, z0=(0.0, 0.0), substep=plant_substep)
+    mocap = Mocap(scenario.noise, setup.mocap_seed)
+    source = make_velocity_source(setup)
     T = 1.0 / scenario.rate_hz
     n = int(round(scenario.duration * scenario.rate_hz))
     rec = {k: np.zeros(n) for k in SERIES}
@@ -164,12 +135,8 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
         q, z = plant.q, plant.z
         x1, y1, th1 = plant.model.leader_pose(q)
         v1, w1 = plant.model.leader_velocity(q, z)
-        pose_noise = rng.normal(size=6) * np.tile([noise.position, noise.position, noise.heading], 2)
-        obs = Observation(
-            leader=(x1 + pose_noise[0], y1 + pose_noise[1], wrap(th1 + pose_noise[2])),
-            follower=(q[0] + pose_noise[3], q[1] + pose_noise[4], wrap(q[2] + pose_noise[5])),
-        )
-        measured = (v1 + noise.velocity * rng.normal(), w1 + noise.yaw_rate * rng.normal())
+        leader, follower, measured = mocap.measure((x1, y1, th1), (q[0], q[1], q[2]), (v1, w1))
+        obs = Observation(leader=leader, follower=follower)
         velocity = (v1, w1) if scenario.estimator == "ideal" else source.update(t, obs, measured, voltage)
         ref = traj.sample(t)
         tau, _ = controller.step(obs, velocity, ref, T)

@@ -17,9 +17,10 @@ import threading
 import time
 import tty
 
-from .bag import check_bag, get_message, read_messages
+from dmr_common.topics import Topic
 
-LATCHED = {"/dmr/trajectory", "/dmr/start"}
+from .bag import check_bag, read_messages
+from .graph import LATCHED
 
 
 def _parse_remaps(items):
@@ -82,7 +83,6 @@ class Keyboard:
 
 def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, ready_wait=1.0):
     import rclpy
-    from rclpy.qos import DurabilityPolicy, QoSProfile
     from rosgraph_msgs.msg import Clock
 
     remaps = remaps or {}
@@ -91,8 +91,8 @@ def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, r
     publishers = {}
     for _, topic, type_name, _ in plan:
         if topic not in publishers:
-            qos = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL if topic in LATCHED else DurabilityPolicy.VOLATILE)
-            publishers[topic] = node.create_publisher(get_message(type_name), remaps.get(topic, topic), qos)
+            spec = Topic(topic, type_name, latched=topic in LATCHED)  # a bag may hold topics that are not ours
+            publishers[topic] = node.create_publisher(spec.msg_class, remaps.get(topic, topic), spec.qos(100))
     clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
     keyboard = Keyboard()
     sent = 0

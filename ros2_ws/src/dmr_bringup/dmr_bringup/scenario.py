@@ -27,8 +27,13 @@ from pathlib import Path
 
 import yaml
 
-from dmr_dynamics.model import CASES, DMRParams, case_params, check_fields
+from dmr_controller import make_controller
+from dmr_controller.trajectory import Trajectory, make_trajectory
+from dmr_dynamics.mocap import MocapNoise
+from dmr_dynamics.model import CASES, DMRModel, DMRParams, case_params, check_fields
 from dmr_dynamics.plant import PlantEffects
+from dmr_estimator.particle_filter import PFConfig
+from dmr_xbee_bridge.motor import MotorMap
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 ESTIMATORS = ("particle_filter", "measured", "ideal")
@@ -42,14 +47,6 @@ CASE_POSE_NOISE = {
     "parametric_uncertainty": (0.001, 0.005),
 }
 PAPER_VELOCITY_NOISE = (0.1, 0.3)  # m/s on v1, rad/s on w1 (Section V-A)
-
-
-@dataclass(frozen=True)
-class Noise:
-    position: float = 0.0  # m, std on each mocap x, y
-    heading: float = 0.0  # rad, std on each mocap heading
-    velocity: float = 0.1  # m/s, std on the measured v1
-    yaw_rate: float = 0.3  # rad/s, std on the measured w1
 
 
 @dataclass(frozen=True)
@@ -72,7 +69,7 @@ class Scenario:
     seed: int = 0
     rate_hz: float = 10.0
     transient: float = 10.0
-    noise: Noise = field(default_factory=Noise)
+    noise: MocapNoise = field(default_factory=MocapNoise)
     initial_offset: Offset = field(default_factory=Offset)
     plant: dict = field(default_factory=dict)
 
@@ -148,7 +145,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
     pos, head = CASE_POSE_NOISE[case]
     vel = (0.0, 0.0) if case == "nominal" else PAPER_VELOCITY_NOISE
     noise_defaults = {"position": pos, "heading": head, "velocity": vel[0], "yaw_rate": vel[1]}
-    noise = _sub(Noise, "noise", {**noise_defaults, **(data.get("noise") or {})})
+    noise = _sub(MocapNoise, "noise", {**noise_defaults, **(data.get("noise") or {})})
     for key in ("controller_params", "estimator_params", "plant"):
         if not isinstance(data.get(key, {}) or {}, dict):
             raise ValueError(f"scenario key '{key}' must be a mapping")
@@ -173,8 +170,6 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         scenario.effects()
     except (TypeError, ValueError) as exc:
         raise ValueError(f"scenario key 'plant': {exc}") from exc
-    from dmr_estimator.particle_filter import PFConfig
-
     check_fields(PFConfig, scenario.estimator_params, "unknown key(s) in 'estimator_params'")
     return scenario
 
@@ -199,6 +194,63 @@ def load_scenario(name_or_path: str) -> Scenario:
         return parse_scenario(data, name=path.stem)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    """What a run of a scenario starts from: the one path from a Scenario to a run, used by the
+    library loop (closed_loop.simulate) and by the graph's node parameters (launcher), so that the
+    two start the same robots from the same state with the same seeds."""
+
+    scenario: Scenario
+    true: DMRParams  # the robot
+    nominal: DMRParams  # the model the estimator and controller use
+    effects: PlantEffects
+    trajectory: Trajectory  # plan checked against the assumptions
+    initial_pose: tuple  # (x1, y1, th1, th2) of the true robots at t = 0: reference + initial_offset
+    mocap_seed: int
+    filter_seed: int  # its own stream, so that the filter's draws never shift the mocap's
+    pf: PFConfig
+    motor: MotorMap  # torque to voltage on the nominal motor constants
+
+    @property
+    def q0(self) -> tuple:
+        return DMRModel(self.true).q_from_leader_pose(*self.initial_pose)
+
+    def controller(self):
+        """A fresh control law of the scenario (its state starts at zero)."""
+        return make_controller(self.scenario.controller, DMRModel(self.nominal), self.trajectory.origin, self.scenario.controller_params)
+
+
+def run_setup(scenario: Scenario) -> RunSetup:
+    true, nominal = scenario.params()
+    trajectory = make_trajectory(scenario.trajectory, scenario.duration, nominal.h1, nominal.h2)
+    trajectory.check_plan()
+    ref0, off = trajectory.sample(0.0), scenario.initial_offset
+    return RunSetup(
+        scenario=scenario,
+        true=true,
+        nominal=nominal,
+        effects=scenario.effects(),
+        trajectory=trajectory,
+        initial_pose=(ref0.x + off.x, ref0.y + off.y, ref0.th1 + off.theta, ref0.th2 + off.theta),
+        mocap_seed=scenario.seed,
+        filter_seed=scenario.seed + 1,
+        pf=pf_config(scenario),
+        motor=MotorMap.from_params(nominal),
+    )
+
+
+def pf_config(scenario: Scenario) -> PFConfig:
+    """The filter's noise model from the scenario's noise, plus its `estimator_params` overrides."""
+    n = scenario.noise
+    base = {
+        "sigma_v": max(n.velocity, 1e-3),
+        "sigma_w": max(n.yaw_rate, 1e-3),
+        "sigma_position": max(n.position, 5e-4),
+        "sigma_heading": max(n.heading, 2e-3),
+    }
+    return PFConfig(**{**base, **scenario.estimator_params})
 
 
 def shipped_scenarios() -> list[str]:

@@ -1,8 +1,8 @@
 """`ros2 launch dmr_bringup dmr_sim.launch.py [scenario:=NAME] [fast:=true]` on a full ROS 2 install.
 
-The parameters come from dmr_bringup.launcher.node_parameters, the function `./dmr launch sim`
-uses, so the two cannot drift apart. After start-up, publish the start once:
-`ros2 topic pub --once -t 1 /dmr/start std_msgs/msg/Empty --qos-durability transient_local`.
+The nodes come from dmr_bringup.graph and their parameters from run_config.node_parameters,
+what `./dmr launch sim` uses, so the two cannot drift apart. After start-up, publish the start
+once: `ros2 topic pub --once -t 1 /dmr/start std_msgs/msg/Empty --qos-durability transient_local`.
 """
 
 import tempfile
@@ -12,27 +12,9 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from dmr_bringup.launcher import SIM_NODES, node_parameters
+from dmr_bringup.graph import nodes_for
+from dmr_bringup.run_config import node_parameters
 from dmr_bringup.scenario import load_scenario
-
-EXECUTABLES = {
-    "recorder": "recorder",
-    "dmr_sim": "dmr_sim",
-    "vicon_sim": "vicon_sim",
-    "estimator": "estimator",
-    "trajectory_planner": "trajectory_planner",
-    "controller": "controller",
-    "xbee_bridge": "xbee_bridge",
-}
-PACKAGES = {
-    "recorder": "dmr_bringup",
-    "dmr_sim": "dmr_dynamics",
-    "vicon_sim": "dmr_dynamics",
-    "estimator": "dmr_estimator",
-    "trajectory_planner": "dmr_controller",
-    "controller": "dmr_controller",
-    "xbee_bridge": "dmr_xbee_bridge",
-}
 
 
 def _nodes(context):
@@ -42,9 +24,8 @@ def _nodes(context):
     bag = LaunchConfiguration("bag").perform(context) or None
     params = node_parameters(scenario, fast, port, bag)
     return [
-        Node(package=PACKAGES[name], executable=EXECUTABLES[name], name=name, parameters=[params[name]], output="screen")
-        for name, _ in SIM_NODES
-        if name in params
+        Node(package=spec.package, executable=spec.executable, name=spec.name, parameters=[params[spec.name]], output="screen")
+        for spec in nodes_for(hardware=False, record=bag is not None)
     ]
 
 

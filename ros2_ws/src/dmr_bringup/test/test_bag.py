@@ -3,12 +3,12 @@
 import re
 
 import pytest
+from dmr_common.topics import TOPICS
 
 from dmr_bringup.bag import PRIMITIVES, SEPARATOR, message_definition
-from dmr_bringup.recorder import TOPICS
 
 
-@pytest.mark.parametrize("type_name", sorted(set(TOPICS.values())))
+@pytest.mark.parametrize("type_name", sorted({t.type for t in TOPICS.values()}))
 def test_every_field_type_has_its_section_named_as_the_field_spells_it(type_name):
     text = message_definition(type_name)
     sections = text.split(f"\n{SEPARATOR}\n")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dmr_bringup.closed_loop import simulate
-from dmr_bringup.scenario import Noise, load_scenario, parse_scenario, shipped_scenarios
+from dmr_bringup.scenario import MocapNoise, load_scenario, parse_scenario, shipped_scenarios
 from dmr_dynamics.model import JackknifeError
 
 TRIALS = ["trial1_sinusoid", "trial2_lane_change", "trial3_waypoints"]
@@ -32,7 +32,7 @@ def test_three_trials_are_shipped():
 @pytest.mark.parametrize("controller", ["robust", "smc"])
 @pytest.mark.parametrize("name", TRIALS)
 def test_converges_on_the_nominal_model(name, controller):
-    result = run(name, controller=controller, case="nominal", estimator="ideal", noise=Noise(0, 0, 0, 0))
+    result = run(name, controller=controller, case="nominal", estimator="ideal", noise=MocapNoise(0, 0, 0, 0))
     steady = result.metrics["e_rms_steady"]
     assert steady["x"] < 0.01 and steady["y"] < 0.01, steady
     assert steady["theta"] < 0.02
@@ -65,7 +65,7 @@ def test_robust_beats_the_baselines_in_the_papers_setting(name):
 def test_table_ii_gains_are_unstable_at_10_hz():
     """lambda = 400 at T = 0.1 s (lambda T = 40): the sampled SMC drives the robots into jack-knife.
     At 100 Hz the same SMC tracks along the path but chatters between the voltage limits."""
-    quiet = {"case": "nominal", "estimator": "ideal", "noise": Noise(0, 0, 0, 0)}
+    quiet = {"case": "nominal", "estimator": "ideal", "noise": MocapNoise(0, 0, 0, 0)}
     for preset in ("paper", "paper_smc"):
         with pytest.raises(JackknifeError):
             run("trial1_sinusoid", controller=preset, **quiet)

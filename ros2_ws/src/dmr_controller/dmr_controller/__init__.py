@@ -7,17 +7,22 @@ from .smc import PRESETS, SlidingModeController, SMCConfig
 CONTROLLERS = ("robust", "smc", "paper", "paper_smc", "pid", "pd", "lyapunov")
 
 
+def default_config(name: str):
+    """The config a controller of this name starts from (SMCConfig preset, PIDConfig, LyapunovConfig)."""
+    if name in PRESETS:
+        return PRESETS[name]
+    if name in ("pid", "pd"):
+        return PIDConfig()
+    if name == "lyapunov":
+        return LyapunovConfig()
+    raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
+
+
 def make_controller(name: str, model, origin=(-1.0, 0.0), overrides: dict | None = None):
     """Build a controller by name; `overrides` changes fields of its config (errors name the key)."""
     overrides = dict(overrides or {})
-    if name in PRESETS:
-        base, cls = PRESETS[name], SlidingModeController
-    elif name in ("pid", "pd"):
-        base, cls = PIDConfig(), PIDController
-    elif name == "lyapunov":
-        base, cls = LyapunovConfig(), LyapunovController
-    else:
-        raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
+    base = default_config(name)
+    cls = SlidingModeController if name in PRESETS else PIDController if name in ("pid", "pd") else LyapunovController
     known = set(base.to_dict())
     unknown = sorted(set(overrides) - known)
     if unknown:
@@ -30,4 +35,4 @@ def make_controller(name: str, model, origin=(-1.0, 0.0), overrides: dict | None
     return LyapunovController(model, origin, config)
 
 
-__all__ = ["CONTROLLERS", "make_controller", "SMCConfig", "PIDConfig", "LyapunovConfig"]
+__all__ = ["CONTROLLERS", "default_config", "make_controller", "SMCConfig", "PIDConfig", "LyapunovConfig"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 from builtin_interfaces.msg import Duration
+from dmr_common.conversions import quaternion_to_yaw, yaw_to_quaternion
 from geometry_msgs.msg import Transform, Twist
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
@@ -19,10 +20,10 @@ from .trajectory import RefSample, reference_sample
 JOINTS = ["leader", "follower"]
 
 
-def _transform(x, y, yaw):
+def pose_transform(x, y, yaw):
     tf = Transform()
     tf.translation.x, tf.translation.y = float(x), float(y)
-    tf.rotation.z, tf.rotation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = yaw_to_quaternion(yaw)
     return tf
 
 
@@ -32,15 +33,11 @@ def _twist(linear_x, angular_z):
     return tw
 
 
-def _yaw(q):
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 def to_point(ref: RefSample, h1: float, h2: float) -> MultiDOFJointTrajectoryPoint:
     x2 = ref.x - h2 * math.cos(ref.th2) - h1 * math.cos(ref.th1)
     y2 = ref.y - h2 * math.sin(ref.th2) - h1 * math.sin(ref.th1)
     point = MultiDOFJointTrajectoryPoint()
-    point.transforms = [_transform(ref.x, ref.y, ref.th1), _transform(x2, y2, ref.th2)]
+    point.transforms = [pose_transform(ref.x, ref.y, ref.th1), pose_transform(x2, y2, ref.th2)]
     point.velocities = [_twist(ref.v1, ref.w1), _twist(0.0, ref.w2)]
     point.accelerations = [_twist(ref.v1_dot, ref.w1_dot), _twist(0.0, 0.0)]
     sec, nanosec = divmod(int(round(ref.t * 1e9)), 1_000_000_000)
@@ -56,12 +53,12 @@ def from_point(point: MultiDOFJointTrajectoryPoint, origin) -> RefSample:
     values = (
         lead.translation.x,
         lead.translation.y,
-        _yaw(lead.rotation),
+        quaternion_to_yaw(lead.rotation),
         point.velocities[0].linear.x,
         point.velocities[0].angular.z,
         point.accelerations[0].linear.x,
         point.accelerations[0].angular.z,
-        _yaw(foll.rotation),
+        quaternion_to_yaw(foll.rotation),
         point.velocities[1].angular.z,
     )
     if not all(math.isfinite(v) for v in values):

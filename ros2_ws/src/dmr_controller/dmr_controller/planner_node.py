@@ -11,48 +11,33 @@ joints `leader` and `follower`). On simulated time in lockstep (`lockstep`) it a
 from __future__ import annotations
 
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from dmr_common.conversions import seconds_to_stamp, stamp_seconds
+from dmr_common.node import OK, DMRNode, Param, ParameterError, non_negative, positive, status
+from dmr_common.topics import CLOCK, REFERENCE, START, TRAJECTORY, WORLD_FRAME
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Empty
 from trajectory_msgs.msg import MultiDOFJointTrajectory
-
-from dmr_dynamics.node_utils import (
-    Param,
-    ParameterError,
-    declare_params,
-    diagnostic,
-    non_negative,
-    positive,
-    publish_diagnostics,
-    run_node,
-    seconds_to_stamp,
-    stamp_seconds,
-)
 
 from .messages import JOINTS, to_point
 from .trajectory import PlanError, make_trajectory
 
-PARAMS = [
-    Param(
-        "trajectory",
-        "{type: line, speed: 0.15, polar_origin: [-2.0, 0.0]}",
-        "the trajectory as a YAML mapping (type, its parameters, polar_origin)",
-    ),
-    Param("duration", 40.0, "length of the plan, s", positive, "> 0"),
-    Param("rate_hz", 10.0, "reference samples per second", positive, "> 0"),
-    Param("h1", 0.05, "nominal joint to leader centre of mass, m (for the follower's desired heading)", non_negative, ">= 0"),
-    Param("h2", 0.05, "nominal joint to follower centre of mass, m", positive, "> 0"),
-    Param("lockstep", False, "answer each /clock tick (lockstep simulation) instead of a timer"),
-]
 
+class TrajectoryPlanner(DMRNode):
+    PARAMS = [
+        Param(
+            "trajectory",
+            "{type: line, speed: 0.15, polar_origin: [-2.0, 0.0]}",
+            "the trajectory as a YAML mapping (type, its parameters, polar_origin)",
+        ),
+        Param("duration", 40.0, "length of the plan, s", positive, "> 0"),
+        Param("rate_hz", 10.0, "reference samples per second", positive, "> 0"),
+        Param("h1", 0.05, "nominal joint to leader centre of mass, m (for the follower's desired heading)", non_negative, ">= 0"),
+        Param("h2", 0.05, "nominal joint to follower centre of mass, m", positive, "> 0"),
+        Param("lockstep", False, "answer each /clock tick (lockstep simulation) instead of a timer"),
+    ]
 
-class TrajectoryPlanner(Node):
     def __init__(self):
         super().__init__("trajectory_planner")
-        cfg = declare_params(self, PARAMS)
-        self.cfg = cfg
+        cfg = self.cfg
         try:
             spec = yaml.safe_load(cfg["trajectory"])
             self.traj = make_trajectory(spec if isinstance(spec, dict) else {}, cfg["duration"], cfg["h1"], cfg["h2"])
@@ -65,22 +50,19 @@ class TrajectoryPlanner(Node):
         # tick from 0 on gets its reference whatever order /dmr/start and /clock arrive in
         self.t0 = 0.0 if cfg["lockstep"] else None
         self.published = 0
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.plan_pub = self.create_publisher(MultiDOFJointTrajectory, "/dmr/trajectory", latched)
-        self.ref_pub = self.create_publisher(MultiDOFJointTrajectory, "/dmr/reference", 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Empty, "/dmr/start", self._on_start, latched)
+        self.plan_pub = self.publisher(TRAJECTORY)
+        self.ref_pub = self.publisher(REFERENCE)
+        self.subscribe(START, self._on_start)
         self._publish_plan()
         if cfg["lockstep"]:
-            self.create_subscription(Clock, "/clock", self._on_clock, 10)
+            self.subscribe(CLOCK, self._on_clock)
         else:
             self.create_timer(self.period, self._on_timer)
-        self.create_timer(1.0, self._diagnostics)
 
     def _publish_plan(self):
         msg = MultiDOFJointTrajectory()
         msg.header.stamp = self.get_clock().now().to_msg()  # when it was planned; time_from_start counts from /dmr/start
-        msg.header.frame_id = "world"
+        msg.header.frame_id = WORLD_FRAME
         msg.joint_names = list(JOINTS)
         n = int(round(self.cfg["duration"] / self.period)) + 1
         msg.points = [to_point(self.traj.sample(k * self.period), self.cfg["h1"], self.cfg["h2"]) for k in range(n)]
@@ -88,7 +70,7 @@ class TrajectoryPlanner(Node):
 
     def _on_start(self, _msg):
         if self.t0 is None:
-            self.t0 = 0.0 if self.cfg["lockstep"] else self.get_clock().now().nanoseconds * 1e-9
+            self.t0 = 0.0 if self.cfg["lockstep"] else self.now()
             self.get_logger().info(f"reference starts (plan margins: {self.margins})")
 
     def _publish(self, now):
@@ -96,36 +78,30 @@ class TrajectoryPlanner(Node):
             return
         msg = MultiDOFJointTrajectory()
         msg.header.stamp = seconds_to_stamp(now)
-        msg.header.frame_id = "world"
+        msg.header.frame_id = WORLD_FRAME
         msg.joint_names = list(JOINTS)
         msg.points = [to_point(self.traj.sample(now - self.t0), self.cfg["h1"], self.cfg["h2"])]
         self.ref_pub.publish(msg)
         self.published += 1
 
     def _on_timer(self):
-        self._publish(self.get_clock().now().nanoseconds * 1e-9)
+        self._publish(self.now())
 
     def _on_clock(self, msg: Clock):
         self._publish(stamp_seconds(msg.clock))
 
-    def _diagnostics(self):
+    def diagnostics(self):
         started = self.t0 is not None
-        publish_diagnostics(
-            self,
-            self.diag_pub,
-            diagnostic(
-                "trajectory_planner: reference",
-                "publishing" if started else "waiting for /dmr/start",
-                DiagnosticStatus.OK,
-                samples=self.published,
-                **{k: f"{v:.3f}" for k, v in self.margins.items()},
-            ),
+        return status(
+            "trajectory_planner: reference",
+            "publishing" if started else "waiting for /dmr/start",
+            OK,
+            samples=self.published,
+            **{k: f"{v:.3f}" for k, v in self.margins.items()},
         )
 
 
-def main(args=None) -> int:
-    return run_node(TrajectoryPlanner, args)
-
+main = TrajectoryPlanner.main
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -29,6 +29,8 @@ import numpy as np
 
 # |cos(th1 - th2)| below this is treated as jack-knife (Assumption 1): M_bar is unbounded there.
 JACKKNIFE_COS_MIN = 1e-3
+# rad/s: Coulomb friction c sign(omega) is smoothed to c tanh(omega / this), so that RK4 stays well behaved
+COULOMB_SMOOTHING = 0.1
 
 
 class JackknifeError(ValueError):
@@ -155,6 +157,7 @@ class DMRModel:
             h2=p.h2,
             ih2=1.0 / p.h2,
             ir=1.0 / p.r,
+            b=p.b,
             b_r=p.b / p.r,
             mA=mA,
             mB=mB,
@@ -293,13 +296,20 @@ class DMRModel:
         )
 
     def leader_pose(self, q):
-        """(x1, y1, th1) from (1)-(2)."""
+        """(x1, y1, th1) from (1)-(2); q four floats, or four arrays of N states."""
         x2, y2, th2, th1 = q
+        xp = np if isinstance(th1, np.ndarray) else math
         return (
-            x2 + self._h2 * math.cos(th2) + self._h1 * math.cos(th1),
-            y2 + self._h2 * math.sin(th2) + self._h1 * math.sin(th1),
+            x2 + self._h2 * xp.cos(th2) + self._h1 * xp.cos(th1),
+            y2 + self._h2 * xp.sin(th2) + self._h1 * xp.sin(th1),
             th1,
         )
+
+    def q_from_leader_pose(self, x1, y1, th1, th2):
+        """q = (x2, y2, th2, th1) from the leader's pose and the follower's heading, (1)-(2);
+        floats, or arrays of N states."""
+        xp = np if isinstance(th1, np.ndarray) else math
+        return (x1 - self._h2 * xp.cos(th2) - self._h1 * xp.cos(th1), y1 - self._h2 * xp.sin(th2) - self._h1 * xp.sin(th1), th2, th1)
 
     def leader_velocity(self, q, z):
         """(v1, w1) from z: v1 = z1 / cos(th1 - th2), w1 = z2."""
@@ -334,14 +344,7 @@ class DMRModel:
     def from_state(self, x):
         """(q, z) from x. The leader velocity is projected on its heading (no lateral slip)."""
         x1, y1, th1, th2, x1d, y1d, th1d, _ = x
-        q = np.array(
-            [
-                x1 - self._h2 * math.cos(th2) - self._h1 * math.cos(th1),
-                y1 - self._h2 * math.sin(th2) - self._h1 * math.sin(th1),
-                th2,
-                th1,
-            ]
-        )
+        q = np.array(self.q_from_leader_pose(x1, y1, th1, th2))
         v1 = x1d * math.cos(th1) + y1d * math.sin(th1)
         return q, np.array([v1 * math.cos(th1 - th2), th1d])
 
@@ -366,6 +369,34 @@ class DMRModel:
         out = np.empty_like(z)
         out[:, 0], out[:, 1] = self._zdot_closed(q[:, 3] - q[:, 2], z[:, 0], z[:, 1], tR, tL, np, check=True)
         return out
+
+    def motor_dynamics(self, x, drive, damping: float, coulomb: float = 0.0, check: bool = True):
+        """d/dt of x = (x2, y2, th2, th1, z1, z2): q_dot = J(q) z (6) and z_dot = (9), with the
+        wheel torques of the DC motor law tau_i = drive_i - damping omega_i - coulomb
+        tanh(omega_i / COULOMB_SMOOTHING) at the wheel speeds omega = (v1 +- b w1) / r.
+
+        `drive` is what does not depend on the speed (a V, plus any disturbance): a pair of
+        floats, or a pair of arrays for a batch. x is six floats (the plant's hot loop: plain
+        floats, math) or six arrays of N states (the particle filter: numpy); returns the same
+        kind. `damping` is c plus any viscous friction. check=False leaves a state at the
+        jack-knife to produce inf/NaN (the filter weights such particles out) instead of raising.
+        """
+        _, _, th2, th1, z1, z2 = x
+        xp = math if isinstance(z1, float) else np
+        phi = th1 - th2
+        c, s = xp.cos(phi), xp.sin(phi)
+        if check:
+            self._check_cos(c, phi)
+        k = self._k
+        v1 = z1 / c
+        wR, wL = (v1 + k.b * z2) * k.ir, (v1 - k.b * z2) * k.ir
+        tR, tL = drive[0] - damping * wR, drive[1] - damping * wL
+        if coulomb:
+            tR = tR - coulomb * xp.tanh(wR / COULOMB_SMOOTHING)
+            tL = tL - coulomb * xp.tanh(wL / COULOMB_SMOOTHING)
+        d1, d2 = self._zdot_closed(phi, z1, z2, tR, tL, xp, check=False)
+        v2 = z1 + k.h1 * s * z2  # follower speed, (3)
+        return v2 * xp.cos(th2), v2 * xp.sin(th2), (z1 * s / c - k.h1 * c * z2) * k.ih2, z2, d1, d2
 
     def _zdot_closed(self, phi, z1, z2, tR, tL, xp, check):
         """Closed form of (9) for floats (xp=math) or arrays (xp=numpy)."""

@@ -22,9 +22,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from .model import DMRModel, DMRParams, check_fields
-
-COULOMB_SMOOTHING = 0.1  # rad/s
+from .model import COULOMB_SMOOTHING, DMRModel, DMRParams, check_fields
 
 
 @dataclass(frozen=True)
@@ -176,22 +174,7 @@ class Plant:
         return [a + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
     def _deriv(self, x, drive):
-        _, _, th2, th1, z1, z2 = x
-        m = self.model
-        phi = th1 - th2
-        c, s = math.cos(phi), math.sin(phi)
-        m._check_cos(c, phi)
-        v2 = z1 + m._h1 * s * z2
-        q_dot_th2 = (z1 * s / c - m._h1 * c * z2) / m._h2
-        v1 = z1 / c
-        wR, wL = (v1 + m._b * z2) / m._r, (v1 - m._b * z2) / m._r
-        tR = drive[0] - self._damping * wR
-        tL = drive[1] - self._damping * wL
-        if self._coulomb:
-            tR -= self._coulomb * math.tanh(wR / COULOMB_SMOOTHING)
-            tL -= self._coulomb * math.tanh(wL / COULOMB_SMOOTHING)
-        d1, d2 = m._zdot_closed(phi, z1, z2, tR, tL, math, check=False)
-        return (v2 * math.cos(th2), v2 * math.sin(th2), q_dot_th2, z2, d1, d2)
+        return self.model.motor_dynamics(x, drive, self._damping, self._coulomb, check=True)
 
     def state(self) -> np.ndarray:
         """x = [x1, y1, th1, th2, x1_dot, y1_dot, th1_dot, th2_dot] of the true robot."""

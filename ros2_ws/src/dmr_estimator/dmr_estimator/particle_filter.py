@@ -118,7 +118,6 @@ class ParticleFilter:
         self.stats: Counter = Counter()
         self._t = None
         self._pose = None  # latest accepted pose (x1, y1, th1, th2), unwrapped headings
-        self._prev_pose_for_diff = None
         self.z = None  # (I, 2)
         self.weights = None
         self.last = None
@@ -215,29 +214,20 @@ class ParticleFilter:
         n = len(self.z)
         lim = p.voltage_limit
         drive = (p.motor_gain * np.clip(voltage, -lim, lim))[:, None] + self.bias.T  # (2, I)
-        state = np.empty((6, n))
         # each particle starts from its own draw of the (noisy) mocap pose, so that the spread of the
         # predictions carries the pose noise too, the hitch angle's above all
         jitter = self.rng.standard_normal((4, n)) * np.array(
             [[cfg.sigma_position], [cfg.sigma_position], [cfg.sigma_heading], [cfg.sigma_heading]]
         )
-        state[:4] = np.asarray(pose)[:, None] + jitter
-        state[4], state[5] = self.z[:, 0], self.z[:, 1]
+        x1, y1, th1, th2 = np.asarray(pose)[:, None] + jitter
+        state = np.stack([*m.q_from_leader_pose(x1, y1, th1, th2), self.z[:, 0], self.z[:, 1]])
         # The hitch angle relaxes with time constant h2 / v1: RK4 needs sub-steps well below it.
         v_max = float(np.max(np.abs(self.z[:, 0]))) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
         substeps = max(cfg.substeps, math.ceil(dt * v_max / p.h2))  # h v / h2 <= 1: accurate, well inside RK4 stability
         h = dt / substeps
-        k_b, k_r, cdamp, h1, ih2 = p.b, 1.0 / p.r, p.motor_damping, p.h1, 1.0 / p.h2
 
-        def f(x):
-            th1, th2, z1, z2 = x[2], x[3], x[4], x[5]
-            phi = th1 - th2
-            c = np.cos(phi)
-            v1 = z1 / c
-            tR = drive[0] - cdamp * (v1 + k_b * z2) * k_r
-            tL = drive[1] - cdamp * (v1 - k_b * z2) * k_r
-            d1, d2 = m._zdot_closed(phi, z1, z2, tR, tL, np, check=False)  # bad particles are weighted out
-            return np.stack([v1 * np.cos(th1), v1 * np.sin(th1), z2, (z1 * np.tan(phi) - h1 * c * z2) * ih2, d1, d2])
+        def f(x):  # bad particles are weighted out: no jack-knife check
+            return np.stack(m.motor_dynamics(x, drive, p.motor_damping, check=False))
 
         with np.errstate(all="ignore"):  # a particle that diverges becomes non-finite and loses its weight
             for _ in range(substeps):
@@ -246,7 +236,8 @@ class ParticleFilter:
                 k3 = f(state + 0.5 * h * k2)
                 k4 = f(state + h * k3)
                 state = state + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return state[:4].T, state[4:].T.copy()
+            x1, y1, th1 = m.leader_pose(state[:4])
+        return np.column_stack([x1, y1, th1, state[2]]), state[4:].T.copy()
 
     def _step(self, dt, pose, voltage, measured):
         cfg = self.config

@@ -1,6 +1,6 @@
 """Wheel torque to wheel voltage: the inverse of the plant's DC motor model.
 
-Per wheel the motor gives tau = a V - c omega_wheel (dmr_dynamics.plant), so the voltage that
+Per wheel the motor gives tau = a V - c omega_wheel (dmr_dynamics.model.motor_dynamics), so the voltage that
 produces a wanted torque is V = (tau + c omega_wheel) / a, with omega_wheel = (v1 +- b w1) / r
 taken from the latest velocity estimate (back-EMF compensation; switchable). The result is
 clamped to +-voltage_limit.
@@ -11,15 +11,22 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from dmr_dynamics.model import DMRParams
+
 
 @dataclass(frozen=True)
 class MotorMap:
-    motor_gain: float = 0.016  # a, N m / V
-    motor_damping: float = 0.002  # c, N m s / rad
-    wheel_radius: float = 0.035  # r, m
-    half_track: float = 0.085  # b, m
-    voltage_limit: float = 5.0  # V
+    motor_gain: float  # a, N m / V
+    motor_damping: float  # c, N m s / rad
+    wheel_radius: float  # r, m
+    half_track: float  # b, m
+    voltage_limit: float  # V
     back_emf_compensation: bool = True
+
+    @classmethod
+    def from_params(cls, params: DMRParams, back_emf_compensation: bool = True) -> MotorMap:
+        """The map of a robot's motor constants (DMRParams holds them once)."""
+        return cls(params.motor_gain, params.motor_damping, params.r, params.b, params.voltage_limit, back_emf_compensation)
 
     def __post_init__(self):
         for name in ("motor_gain", "wheel_radius", "half_track", "voltage_limit"):

@@ -56,6 +56,8 @@ MILLIVOLT_LIMIT = 5000
 MAX_FRAME_DATA = 512  # longer "frames" are garbage: resynchronise instead of waiting for them
 
 API_MODES = ("1", "2", "transparent")
+DEFAULT_LEADER_ADDRESS = 0x0013A200400A0127  # 64-bit address of the leader's radio, unless configured
+FIRMWARE_WATCHDOG = 0.5  # s: the robot stops its motors when no valid frame came for this long
 
 
 def checksum(data: bytes) -> int:

@@ -99,7 +99,9 @@ class SerialPort:
 class RobotEmulator:
     """Robot side of the link. Call `poll()` in a loop, or `start()` a background thread."""
 
-    def __init__(self, port, api_mode: str = "2", address64: int = 0x0013A200400A0127, watchdog: float = 0.5, on_event=None):
+    def __init__(
+        self, port, api_mode: str = "2", address64: int = P.DEFAULT_LEADER_ADDRESS, watchdog: float = P.FIRMWARE_WATCHDOG, on_event=None
+    ):
         self.port = port
         self.api_mode = api_mode
         self.address64 = address64
@@ -186,8 +188,8 @@ def main(argv=None) -> int:
     where.add_argument("--create-pty", metavar="LINK", help="create a pty and link its slave side to LINK")
     parser.add_argument("--baud", type=int, default=57600)
     parser.add_argument("--api-mode", choices=P.API_MODES, default="2")
-    parser.add_argument("--address", default="0x0013A200400A0127", help="this robot's 64-bit XBee address")
-    parser.add_argument("--watchdog", type=float, default=0.5, help="seconds without a valid frame before 0 V")
+    parser.add_argument("--address", default=hex(P.DEFAULT_LEADER_ADDRESS), help="this robot's 64-bit XBee address")
+    parser.add_argument("--watchdog", type=float, default=P.FIRMWARE_WATCHDOG, help="seconds without a valid frame before 0 V")
     parser.add_argument("--log", help="append one JSON line per command and per watchdog stop")
     args = parser.parse_args(argv)
     if not args.watchdog > 0:

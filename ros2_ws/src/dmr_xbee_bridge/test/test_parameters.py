@@ -2,10 +2,10 @@
 
 import pytest
 import rclpy
+from dmr_common.node import ParameterError, declare_params
 from rclpy.parameter import Parameter
 
-from dmr_dynamics.node_utils import ParameterError, declare_params
-from dmr_xbee_bridge.bridge_node import PARAMS
+from dmr_xbee_bridge.bridge_node import XBeeBridge
 
 
 def declared(**overrides):
@@ -16,7 +16,7 @@ def declared(**overrides):
             "bridge_params", context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]
         )
         try:
-            return declare_params(node, PARAMS)
+            return declare_params(node, XBeeBridge.PARAMS)
         finally:
             node.destroy_node()
     finally:

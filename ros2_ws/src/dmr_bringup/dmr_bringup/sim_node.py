@@ -1,4 +1,4 @@
-"""`dmr_sim`: the simulated robot at the far end of the serial link.
+"""`dmr_sim`: the simulated robot at the far end of the serial link (plant + robot emulator).
 
 The plant (true parameters, `model.*` and `plant.*` parameters) is driven by the voltages that
 the robot emulator decodes from the serial link: a pseudo-terminal that this node creates and
@@ -19,75 +19,48 @@ from __future__ import annotations
 import math
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from dmr_common.conversions import seconds_to_stamp, yaw_to_quaternion
+from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
+from dmr_common.topics import CLOCK, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Empty
 
-from .model import DMRParams, JackknifeError
-from .node_utils import (
-    Param,
-    build_dataclass,
-    declare_dataclass,
-    declare_params,
-    diagnostic,
-    positive,
-    publish_diagnostics,
-    run_node,
-    seconds_to_stamp,
-    yaw_to_quaternion,
-)
-from .plant import Plant, PlantEffects
-
-PARAMS = [
-    Param("port", "", "serial port to read commands from; empty: create a pty and link it to pty_link"),
-    Param("pty_link", "/tmp/dmr_robot", "path of the link to the pty's slave side, for the bridge to open"),
-    Param(
-        "api_mode",
-        "2",
-        "XBee API mode of the link: 1, 2 or transparent",
-        lambda v: v in ("1", "2", "transparent"),
-        "1, 2 or transparent",
-        str,
-    ),
-    Param("robot_address", "0x0013A200400A0127", "64-bit XBee address of the simulated leader", coerce=str),
-    Param(
-        "initial_pose",
-        [0.0, 0.0, 0.0, 0.0],
-        "x1, y1, th1, th2 of the robots at the start (m, rad)",
-        lambda v: len(v) == 4 and all(math.isfinite(x) for x in v),
-        "4 finite numbers",
-    ),
-    Param("lockstep", False, "simulated time in lockstep with the graph (publishes /clock)"),
-    Param("control_rate_hz", 10.0, "lockstep: the control period is 1/this", positive, "> 0"),
-    Param("physics_rate_hz", 100.0, "real time: plant steps per second", positive, "> 0"),
-    Param("publish_rate_hz", 100.0, "real time: ground-truth messages per second", positive, "> 0"),
-    Param("substep", 0.01, "RK4 sub-step of the plant, s", positive, "> 0"),
-    Param("end_time", 0.0, "lockstep: stop advancing once simulated time reaches this (0: never)", lambda v: v >= 0, ">= 0"),
-    Param("frame_timeout", 2.0, "lockstep: wall seconds to wait for a command frame before giving up (0 V)", positive, "> 0"),
-    Param("watchdog", 0.5, "firmware watchdog: seconds without a valid frame before the motors stop", positive, "> 0"),
-]
+from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
+from dmr_dynamics.plant import Plant, PlantEffects
+from dmr_xbee_bridge import protocol as P
+from dmr_xbee_bridge.robot_emulator import PtyPort, RobotEmulator, SerialPort
 
 
-class DMRSim(Node):
+class DMRSim(DMRNode):
+    PARAMS = [
+        Param("port", "", "serial port to read commands from; empty: create a pty and link it to pty_link"),
+        Param("pty_link", "/tmp/dmr_robot", "path of the link to the pty's slave side, for the bridge to open"),
+        Param("api_mode", "2", "XBee API mode of the link: 1, 2 or transparent", lambda v: v in P.API_MODES, "1, 2 or transparent", str),
+        Param("robot_address", hex(P.DEFAULT_LEADER_ADDRESS), "64-bit XBee address of the simulated leader", coerce=str),
+        Param(
+            "initial_pose",
+            [0.0, 0.0, 0.0, 0.0],
+            "x1, y1, th1, th2 of the robots at the start (m, rad)",
+            lambda v: len(v) == 4 and all(math.isfinite(x) for x in v),
+            "4 finite numbers",
+        ),
+        Param("lockstep", False, "simulated time in lockstep with the graph (publishes /clock)"),
+        Param("control_rate_hz", 10.0, "lockstep: the control period is 1/this", positive, "> 0"),
+        Param("physics_rate_hz", 100.0, "real time: plant steps per second", positive, "> 0"),
+        Param("publish_rate_hz", 100.0, "real time: ground-truth messages per second", positive, "> 0"),
+        Param("substep", 0.01, "RK4 sub-step of the plant, s", positive, "> 0"),
+        Param("end_time", 0.0, "lockstep: stop advancing once simulated time reaches this (0: never)", lambda v: v >= 0, ">= 0"),
+        Param("frame_timeout", 2.0, "lockstep: wall seconds to wait for a command frame before giving up (0 V)", positive, "> 0"),
+        Param("watchdog", P.FIRMWARE_WATCHDOG, "firmware watchdog: seconds without a valid frame before the motors stop", positive, "> 0"),
+    ]
+
     def __init__(self):
         super().__init__("dmr_sim")
-        cfg = declare_params(self, PARAMS)
-        params = build_dataclass(DMRParams, "model", declare_dataclass(self, "model", DMRParams()))
-        effects = build_dataclass(PlantEffects, "plant", declare_dataclass(self, "plant", PlantEffects()))
-        self.cfg = cfg
-        x1, y1, th1, th2 = cfg["initial_pose"]
-        q0 = (
-            x1 - params.h2 * math.cos(th2) - params.h1 * math.cos(th1),
-            y1 - params.h2 * math.sin(th2) - params.h1 * math.sin(th1),
-            th2,
-            th1,
-        )
+        cfg = self.cfg
+        params = self.declare_section("model", DMRParams)
+        effects = self.declare_section("plant", PlantEffects)
+        q0 = DMRModel(params).q_from_leader_pose(*cfg["initial_pose"])
         self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"])
-
-        from dmr_xbee_bridge.robot_emulator import PtyPort, RobotEmulator, SerialPort
 
         self.port = SerialPort(cfg["port"]) if cfg["port"] else PtyPort(cfg["pty_link"])
         self.frames = 0
@@ -97,30 +70,21 @@ class DMRSim(Node):
         self.get_logger().info(f"robot serial port: {self.port.path}")
         print(f"dmr_sim: serial port {self.port.path}", flush=True)  # the launcher waits for this line
 
-        self.pub_leader = self.create_publisher(Odometry, "/dmr/ground_truth/leader", 20)
-        self.pub_follower = self.create_publisher(Odometry, "/dmr/ground_truth/follower", 20)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_leader = self.publisher(TRUTH_LEADER)
+        self.pub_follower = self.publisher(TRUTH_FOLLOWER)
         self.started = False
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(Empty, "/dmr/start", self._on_start, latched)
+        self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
-            self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+            self.clock_pub = self.publisher(CLOCK)
             self.period = 1.0 / cfg["control_rate_hz"]
             self.tick = 0
             self._publish_clock(0.0)
-            self.create_timer(0.005, self._lockstep, clock=self._wall_clock())
+            self.create_timer(0.005, self._lockstep, clock=self.steady_clock)
         else:
             self._wall_start = time.monotonic()
             self.create_timer(1.0 / cfg["physics_rate_hz"], self._realtime_step)
             self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_truth)
-        self.create_timer(0.01, lambda: self.emulator.poll(0.0), clock=self._wall_clock())
-        self.create_timer(1.0, self._diagnostics, clock=self._wall_clock())
-
-    def _wall_clock(self):
-        from rclpy.clock import Clock as RosClock
-        from rclpy.clock import ClockType
-
-        return RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.01, lambda: self.emulator.poll(0.0), clock=self.steady_clock)
 
     def _on_frame(self, event):
         if "seq" in event:
@@ -187,7 +151,7 @@ class DMRSim(Node):
         ):
             msg = Odometry()
             msg.header.stamp = stamp
-            msg.header.frame_id = "world"
+            msg.header.frame_id = WORLD_FRAME
             msg.child_frame_id = child
             msg.pose.pose.position.x, msg.pose.pose.position.y = float(x), float(y)
             o = msg.pose.pose.orientation
@@ -195,32 +159,25 @@ class DMRSim(Node):
             msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)  # body frame (REP-105)
             pub.publish(msg)
 
-    def _diagnostics(self):
+    def diagnostics(self):
         hitch = abs(math.remainder(self.plant.q[3] - self.plant.q[2], 2 * math.pi))
-        level = DiagnosticStatus.OK if hitch < 1.2 else DiagnosticStatus.WARN
-        publish_diagnostics(
-            self,
-            self.diag_pub,
-            diagnostic(
-                "dmr_sim: plant",
-                "simulating" if self.started or not self.cfg["lockstep"] else "waiting for /dmr/start",
-                level,
-                hardware_id=self.port.path,
-                sim_time=f"{self.plant.t:.2f}",
-                frames=self.frames,
-                watchdog_stops=self.emulator.watchdog_stops,
-                hitch_angle=f"{hitch:.3f}",
-                applied_voltage=str(self.emulator.applied_voltage),
-            ),
+        return status(
+            "dmr_sim: plant",
+            "simulating" if self.started or not self.cfg["lockstep"] else "waiting for /dmr/start",
+            OK if hitch < 1.2 else WARN,
+            hardware_id=self.port.path,
+            sim_time=f"{self.plant.t:.2f}",
+            frames=self.frames,
+            watchdog_stops=self.emulator.watchdog_stops,
+            hitch_angle=f"{hitch:.3f}",
+            applied_voltage=str(self.emulator.applied_voltage),
         )
 
-    def close(self):
+    def on_shutdown(self):
         self.port.close()
 
 
-def main(args=None) -> int:
-    return run_node(DMRSim, args, on_exit=DMRSim.close)
-
+main = DMRSim.main
 
 if __name__ == "__main__":
     raise SystemExit(main())

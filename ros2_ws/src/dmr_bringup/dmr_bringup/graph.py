@@ -1,0 +1,136 @@
+"""The DMR graph, described once: each node with its module, what it publishes and subscribes,
+in start order (the launcher stops them in reverse: the bridge first, so that it sends 0 V; the
+recorder last, so that it records the stop). The topics themselves (names, types, QoS) are
+dmr_common.topics. The launcher's start gate, the recorder's topic list, replay's latched set,
+the ros2 launch file and `launch replay` derive from here; a graph test holds the running
+nodes' publishers and subscriptions against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from dmr_common.topics import (
+    CLOCK,
+    DIAGNOSTICS,
+    FOLLOWER_POSE,
+    LEADER_POSE,
+    LEADER_TWIST,
+    REFERENCE,
+    START,
+    TOPICS,
+    TRAJECTORY,
+    TRUTH_FOLLOWER,
+    TRUTH_LEADER,
+    VELOCITY_ESTIMATE,
+    WHEEL_TORQUE,
+    WHEEL_VOLTAGE,
+    Topic,
+)
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str
+    package: str
+    executable: str  # console script (ros2 run / ros2 launch)
+    module: str  # what `python -m` runs
+    publishes: tuple[Topic, ...]
+    subscribes: tuple[Topic, ...]
+    simulation_only: bool = False  # hardware runs replace it with the real thing
+    ready_line: str = ""  # a line the node prints when the next node may start
+    replayable: bool = False  # `launch replay` can run it again on a bag's inputs
+
+
+NODES = (
+    NodeSpec(
+        "recorder",
+        "dmr_bringup",
+        "recorder",
+        "dmr_bringup.recorder",
+        (DIAGNOSTICS,),
+        tuple(TOPICS.values()),
+        ready_line="recorder: writing",
+    ),
+    NodeSpec(
+        "dmr_sim",
+        "dmr_bringup",
+        "dmr_sim",
+        "dmr_bringup.sim_node",
+        (TRUTH_LEADER, TRUTH_FOLLOWER, CLOCK, DIAGNOSTICS),
+        (START,),
+        simulation_only=True,
+        ready_line="dmr_sim: serial port",
+    ),
+    NodeSpec(
+        "vicon_sim",
+        "dmr_bringup",
+        "vicon_sim",
+        "dmr_bringup.vicon_sim_node",
+        (LEADER_POSE, FOLLOWER_POSE, LEADER_TWIST, DIAGNOSTICS),
+        (TRUTH_LEADER, TRUTH_FOLLOWER),
+        simulation_only=True,
+    ),
+    NodeSpec(
+        "estimator",
+        "dmr_estimator",
+        "estimator",
+        "dmr_estimator.estimator_node",
+        (VELOCITY_ESTIMATE, DIAGNOSTICS),
+        (LEADER_POSE, FOLLOWER_POSE, LEADER_TWIST, WHEEL_VOLTAGE),
+        replayable=True,
+    ),
+    NodeSpec(
+        "trajectory_planner",
+        "dmr_controller",
+        "trajectory_planner",
+        "dmr_controller.planner_node",
+        (TRAJECTORY, REFERENCE, DIAGNOSTICS),
+        (START, CLOCK),
+    ),
+    NodeSpec(
+        "controller",
+        "dmr_controller",
+        "controller",
+        "dmr_controller.controller_node",
+        (WHEEL_TORQUE, DIAGNOSTICS),
+        (LEADER_POSE, FOLLOWER_POSE, REFERENCE, VELOCITY_ESTIMATE),
+        replayable=True,
+    ),
+    NodeSpec(
+        "xbee_bridge",
+        "dmr_xbee_bridge",
+        "xbee_bridge",
+        "dmr_xbee_bridge.bridge_node",
+        (WHEEL_VOLTAGE, DIAGNOSTICS),
+        (WHEEL_TORQUE, VELOCITY_ESTIMATE),
+    ),
+)
+BY_NAME = {n.name: n for n in NODES}
+LATCHED = {t.name for t in TOPICS.values() if t.latched}
+
+
+def nodes_for(hardware: bool, record: bool = True) -> list[NodeSpec]:
+    return [n for n in NODES if not (hardware and n.simulation_only) and (record or n.name != "recorder")]
+
+
+def outputs(node: str) -> list[str]:
+    """The data topics a node publishes (what `launch replay` records anew)."""
+    return [t.name for t in BY_NAME[node].publishes if t is not DIAGNOSTICS]
+
+
+def start_gate(names) -> dict[str, int]:
+    """topic -> how many of the running nodes `names` subscribe it, for the data topics that one
+    of them publishes: all those subscriptions must be matched before /dmr/start. Topics that come
+    from outside (a mocap driver on hardware) are checked by their messages instead; the clock
+    is the time source, not data; latched topics reach late subscribers anyway."""
+    running = [BY_NAME[n] for n in names]
+    published = {t.name for n in running for t in n.publishes}
+    gate = {}
+    for topic in TOPICS.values():
+        if topic.latched or topic in (CLOCK, DIAGNOSTICS) or topic.name not in published:
+            continue
+        count = sum(topic in n.subscribes for n in running)
+        if count:
+            gate[topic.name] = count
+    return gate

@@ -1,0 +1,108 @@
+"""Runs the graph's nodes as child processes: one parameter file each, output prefixed with the
+node's name, started in the graph's order (waiting for a node's ready line where it has one),
+watched for deaths, stopped in reverse order with SIGINT (the bridge first, so that it sends
+0 V; the recorder last), and the run's working files removed after a clean run. Sim, hardware
+and replay runs share it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from .graph import NodeSpec
+
+
+class LaunchError(RuntimeError):
+    pass
+
+
+class Child:
+    def __init__(self, spec: NodeSpec, params_file: Path, env: dict):
+        self.name = spec.name
+        self.lines = []
+        cmd = [sys.executable, "-u", "-m", spec.module, "--ros-args", "--params-file", str(params_file)]
+        self.popen = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True
+        )  # our Ctrl-C reaches the children through us, in order
+        self._thread = threading.Thread(target=self._pump, daemon=True)
+        self._thread.start()
+
+    def _pump(self):
+        for line in self.popen.stdout:
+            line = line.rstrip("\n")
+            self.lines.append(line)
+            print(f"[{self.name}] {line}", flush=True)
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def wait_line(self, prefix: str, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for line in self.lines:
+                if line.startswith(prefix):
+                    return line
+            if not self.alive():
+                raise LaunchError(f"node {self.name} died during start-up (exit code {self.popen.returncode})")
+            time.sleep(0.05)
+        raise LaunchError(f"node {self.name} did not start within {timeout:.0f} s")
+
+    def stop(self, timeout=8.0):
+        if self.alive():
+            self.popen.send_signal(signal.SIGINT)
+            try:
+                self.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        self._thread.join(timeout=2.0)
+
+
+def ros_environment(domain_id: int | None) -> dict:
+    """The children's environment (and ours, for the launcher's own node): the domain, discovery on
+    this host only unless the caller's environment says otherwise, unbuffered output."""
+    if domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+class Supervisor:
+    def __init__(self, work: Path, env: dict):
+        self.work, self.env = work, env
+        self.work.mkdir(parents=True, exist_ok=True)
+        self.children: dict[str, Child] = {}
+
+    def start(self, spec: NodeSpec, params: dict, ready_timeout: float = 30.0) -> Child:
+        file = self.work / f"{spec.name}.yaml"
+        file.write_text(yaml.safe_dump({spec.name: {"ros__parameters": params}}))
+        child = self.children[spec.name] = Child(spec, file, self.env)
+        if spec.ready_line:
+            child.wait_line(spec.ready_line, ready_timeout)
+        return child
+
+    def check_alive(self, during: str = ""):
+        for child in self.children.values():
+            if not child.alive():
+                raise LaunchError(f"node {child.name} died{during} (exit code {child.popen.returncode})")
+
+    def stop_all(self):
+        for child in reversed(list(self.children.values())):
+            child.stop()
+
+    def tidy(self, code: int):
+        """The run's working files (pty link, parameter files) go when the run ended cleanly; after a
+        failure they stay, for whoever looks into it."""
+        if code == 0:
+            shutil.rmtree(self.work, ignore_errors=True)
+        else:
+            print(f"dmr: the run's parameter files are kept in {self.work}", file=sys.stderr, flush=True)

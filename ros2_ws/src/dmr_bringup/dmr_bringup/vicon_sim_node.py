@@ -1,0 +1,94 @@
+"""`vicon_sim`: the motion-capture system watching the simulated robots.
+
+Subscribes /dmr/ground_truth/{leader,follower}; for each pair with the same stamp (at most
+`rate_hz` per second) publishes /vrpn_mocap/{leader,follower}/pose (geometry_msgs/PoseStamped,
+frame `world`) and /vrpn_mocap/leader/twist (geometry_msgs/TwistStamped, body frame: linear.x =
+v1, angular.z = w1), measured by dmr_dynamics.mocap (the library loop's own measurement model):
+the same truth and seed give the same measurements as `./dmr simulate`.
+"""
+
+from __future__ import annotations
+
+import math
+
+from dmr_common.conversions import pose_tuple, stamp_seconds, yaw_to_quaternion
+from dmr_common.node import OK, WARN, DMRNode, Param, non_negative, positive, status
+from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, LEADER_TWIST, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry
+
+from dmr_dynamics.mocap import Mocap, MocapNoise
+
+_NOISE = MocapNoise()
+
+
+class ViconSim(DMRNode):
+    PARAMS = [
+        Param("rate_hz", 10.0, "measurements per second (at most one per ground-truth stamp)", positive, "> 0"),
+        Param("position_noise", _NOISE.position, "std of the measured x, y of each robot, m", non_negative, ">= 0"),
+        Param("heading_noise", _NOISE.heading, "std of the measured heading of each robot, rad", non_negative, ">= 0"),
+        Param("velocity_noise", _NOISE.velocity, "std of the measured v1, m/s (delta_k)", non_negative, ">= 0"),
+        Param("yaw_rate_noise", _NOISE.yaw_rate, "std of the measured w1, rad/s (delta_k)", non_negative, ">= 0"),
+        Param("publish_twist", True, "publish /vrpn_mocap/leader/twist (without it the estimator differentiates poses)"),
+        Param("seed", 0, "random seed of the noise"),
+    ]
+
+    def __init__(self):
+        super().__init__("vicon_sim")
+        c = self.cfg
+        self.mocap = Mocap(MocapNoise(c["position_noise"], c["heading_noise"], c["velocity_noise"], c["yaw_rate_noise"]), c["seed"])
+        self._pending = {}  # stamp -> {"leader": msg, "follower": msg}
+        self._last = -math.inf
+        self.published = 0
+        self.pose_pubs = {"leader": self.publisher(LEADER_POSE), "follower": self.publisher(FOLLOWER_POSE)}
+        self.twist_pub = self.publisher(LEADER_TWIST)
+        self.subscribe(TRUTH_LEADER, lambda msg: self._on_truth("leader", msg))
+        self.subscribe(TRUTH_FOLLOWER, lambda msg: self._on_truth("follower", msg))
+
+    def _on_truth(self, name, msg: Odometry):
+        t = stamp_seconds(msg.header.stamp)
+        entry = self._pending.setdefault(t, {})
+        entry[name] = msg
+        if len(entry) < 2:
+            return
+        for stale in [s for s in self._pending if s <= t]:
+            del self._pending[stale]
+        if t - self._last < 1.0 / self.cfg["rate_hz"] - 1e-6:
+            return
+        self._last = t
+        self._measure(entry["leader"], entry["follower"])
+
+    def _measure(self, leader: Odometry, follower: Odometry):
+        truth = leader.twist.twist
+        poses = self.mocap.measure(pose_tuple(leader.pose.pose), pose_tuple(follower.pose.pose), (truth.linear.x, truth.angular.z))
+        measured = dict(zip(("leader", "follower"), poses[:2]))
+        if self.cfg["publish_twist"]:
+            twist = TwistStamped()
+            twist.header.stamp = leader.header.stamp
+            twist.header.frame_id = "leader"
+            twist.twist.linear.x, twist.twist.angular.z = poses[2]
+            self.twist_pub.publish(twist)
+        for name in ("follower", "leader"):  # the leader's pose last: it triggers the estimator's step
+            msg = PoseStamped()
+            msg.header.stamp = leader.header.stamp
+            msg.header.frame_id = WORLD_FRAME
+            x, y, yaw = measured[name]
+            msg.pose.position.x, msg.pose.position.y = x, y
+            o = msg.pose.orientation
+            o.x, o.y, o.z, o.w = yaw_to_quaternion(yaw)
+            self.pose_pubs[name].publish(msg)
+        self.published += 1
+
+    def diagnostics(self):
+        return status(
+            "vicon_sim: mocap",
+            "publishing" if self.published else "no ground truth yet",
+            OK if self.published else WARN,
+            measurements=self.published,
+        )
+
+
+main = ViconSim.main
+
+if __name__ == "__main__":
+    raise SystemExit(main())

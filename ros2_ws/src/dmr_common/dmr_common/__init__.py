@@ -1,0 +1,1 @@
+"""Shared by every DMR node package: topics, node base, StampSync."""

@@ -1,0 +1,191 @@
+"""The base of every DMR node: a table of declared, described, validated parameters, dataclass
+sections, 1 Hz diagnostics with a values hook, a steady clock, and a main() that shuts down
+cleanly on Ctrl-C / SIGTERM with the node's safe stop in `finally`.
+
+    class Estimator(DMRNode):
+        PARAMS = [Param("rate_hz", 10.0, "filter steps per second", positive, "> 0"), ...]
+
+        def __init__(self):
+            super().__init__("estimator")       # declares PARAMS into self.cfg
+            ...
+
+        def diagnostics(self):                  # published at 1 Hz
+            return status("estimator: particle filter", "estimating", OK, steps=self.steps)
+
+    main = Estimator.main
+
+A bad value stops start-up with a message naming the parameter (exit status 2).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from .topics import DIAGNOSTICS, Topic
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+# ROS parameters cannot hold inf: a parameter of this value or more means "no limit"
+INFINITY = 1e300
+
+
+class ParameterError(ValueError):
+    """A parameter failed validation; the message names it."""
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: object
+    description: str
+    check: Callable[[object], bool] | None = None
+    requirement: str = ""  # what check() demands, for the error message
+    # accept any ROS type and convert (e.g. str, so that `-p api_mode:=2`, an INTEGER on the
+    # command line, means the same as '2')
+    coerce: Callable[[object], object] | None = None
+
+
+def positive(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+
+
+def non_negative(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
+
+
+def one_of(*choices):
+    return lambda value: value in choices
+
+
+def declare_params(node, params: list[Param]) -> dict:
+    """Declare and validate; returns {name: value}. Raises ParameterError naming the parameter."""
+    values = {}
+    for p in params:
+        descriptor = ParameterDescriptor(
+            description=f"{p.description}" + (f" ({p.requirement})" if p.requirement else ""), dynamic_typing=p.coerce is not None
+        )
+        try:
+            value = node.declare_parameter(p.name, p.default, descriptor).value
+        except Exception as exc:  # rclpy raises InvalidParameterTypeException and friends
+            raise ParameterError(f"parameter '{p.name}': {exc}") from exc
+        if p.coerce is not None:
+            value = p.coerce(value)
+        if p.check is not None and not p.check(value):
+            raise ParameterError(f"parameter '{p.name}' = {value!r} is invalid: must be {p.requirement or 'valid'}")
+        values[p.name] = value
+    return values
+
+
+def to_parameter(value):
+    """A Python value as a ROS parameter can hold it: tuples as float lists, inf as INFINITY."""
+    if isinstance(value, tuple):
+        return [float(v) for v in value]
+    if isinstance(value, float) and math.isinf(value):
+        return math.copysign(INFINITY, value)
+    return value
+
+
+def from_parameter(value):
+    if isinstance(value, (list, tuple)):
+        return tuple(value)
+    if isinstance(value, float) and abs(value) >= INFINITY:
+        return math.copysign(math.inf, value)
+    return value
+
+
+class DMRNode(Node):
+    """rclpy Node with the DMR conventions; subclasses set PARAMS and override diagnostics()."""
+
+    PARAMS: list[Param] = []
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        self.cfg = declare_params(self, self.PARAMS)
+        self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diagnostics_pub = self.publisher(DIAGNOSTICS)
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    # ------------------------------------------------------------------ parameters
+    def declare_section(self, prefix: str, cls, defaults=None, skip=()):
+        """One parameter per field of the config dataclass `cls` (`prefix.field`), typed by the
+        default; returns the dataclass built from them. Its own errors name the field and become a
+        ParameterError naming the parameters."""
+        defaults = defaults if defaults is not None else cls()
+        values = {}
+        for f in fields(defaults):
+            if f.name.startswith("_") or f.name in skip:
+                continue
+            name = f"{prefix}.{f.name}"
+            try:
+                value = self.declare_parameter(
+                    name, to_parameter(getattr(defaults, f.name)), ParameterDescriptor(description=f"{prefix} field {f.name}")
+                )
+            except Exception as exc:
+                raise ParameterError(f"parameter '{name}': {exc}") from exc
+            values[f.name] = from_parameter(value.value)
+        try:
+            return cls(**values)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"parameters '{prefix}.*': {exc}") from exc
+
+    # ------------------------------------------------------------------ topics and time
+    def publisher(self, topic: Topic):
+        return self.create_publisher(topic.msg_class, topic.name, topic.qos())
+
+    def subscribe(self, topic: Topic, callback, name: str | None = None):
+        """Subscribe `topic` (under `name` when remapped by a parameter)."""
+        return self.create_subscription(topic.msg_class, name or topic.name, callback, topic.qos())
+
+    def now(self) -> float:
+        """The node clock in seconds (simulated time when use_sim_time is on)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics(self) -> DiagnosticStatus:
+        """This node's health for /diagnostics, published at 1 Hz (build it with status())."""
+        return status(self.get_name(), "running")
+
+    def _publish_diagnostics(self):
+        msg = DiagnosticArray(status=[self.diagnostics()])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(msg)
+
+    # ------------------------------------------------------------------ life cycle
+    def on_shutdown(self):
+        """Runs in main()'s finally, before the node is destroyed: the safe stop goes here."""
+
+    @classmethod
+    def main(cls, args=None) -> int:
+        """rclpy boilerplate: init, construct, spin until Ctrl-C / SIGTERM, then on_shutdown()."""
+        rclpy.init(args=args)
+        node = None
+        code = 0
+        try:
+            node = cls()
+            rclpy.spin(node)
+        except ParameterError as exc:
+            print(f"[{cls.__name__}] invalid configuration: {exc}", file=sys.stderr, flush=True)
+            code = 2
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if node is not None:
+                node.on_shutdown()
+                node.destroy_node()
+            rclpy.try_shutdown()
+        return code
+
+
+def status(name: str, message: str, level=OK, hardware_id: str = "", **values) -> DiagnosticStatus:
+    out = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id)
+    out.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    return out

@@ -1,0 +1,73 @@
+"""Every DMR topic once: name, type and QoS (../shared/DESIGN.md). Nodes publish and subscribe
+through these, the recorder records them, replay re-latches the latched ones, and the graph
+description (dmr_bringup.graph) says who publishes and who subscribes each.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+
+def message_class(type_name: str):
+    """The Python class of `pkg/msg/Type`."""
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str  # pkg/msg/Type
+    latched: bool = False  # transient-local: a late subscriber still gets the last message
+    periodic: bool = True  # once per control period in a lockstep run (else once, or at 1 Hz)
+    depth: int = 20
+
+    @property
+    def msg_class(self):
+        return message_class(self.type)
+
+    def qos(self, depth: int | None = None):
+        """Reliable; transient-local for latched topics. Publishers and subscribers alike."""
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        durability = DurabilityPolicy.TRANSIENT_LOCAL if self.latched else DurabilityPolicy.VOLATILE
+        depth = depth or (1 if self.latched else self.depth)
+        return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
+LEADER_POSE = Topic("/vrpn_mocap/leader/pose", "geometry_msgs/msg/PoseStamped")
+FOLLOWER_POSE = Topic("/vrpn_mocap/follower/pose", "geometry_msgs/msg/PoseStamped")
+LEADER_TWIST = Topic("/vrpn_mocap/leader/twist", "geometry_msgs/msg/TwistStamped")
+REFERENCE = Topic("/dmr/reference", "trajectory_msgs/msg/MultiDOFJointTrajectory")
+TRAJECTORY = Topic("/dmr/trajectory", "trajectory_msgs/msg/MultiDOFJointTrajectory", latched=True, periodic=False)
+VELOCITY_ESTIMATE = Topic("/dmr/velocity_estimate", "geometry_msgs/msg/TwistWithCovarianceStamped")
+WHEEL_TORQUE = Topic("/dmr/wheel_torque_cmd", "sensor_msgs/msg/JointState")
+WHEEL_VOLTAGE = Topic("/dmr/wheel_voltage_cmd", "sensor_msgs/msg/JointState")
+TRUTH_LEADER = Topic("/dmr/ground_truth/leader", "nav_msgs/msg/Odometry")
+TRUTH_FOLLOWER = Topic("/dmr/ground_truth/follower", "nav_msgs/msg/Odometry")
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
+DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", periodic=False, depth=10)
+START = Topic("/dmr/start", "std_msgs/msg/Empty", latched=True, periodic=False)
+
+TOPICS = {
+    t.name: t
+    for t in (
+        LEADER_POSE,
+        FOLLOWER_POSE,
+        LEADER_TWIST,
+        REFERENCE,
+        TRAJECTORY,
+        VELOCITY_ESTIMATE,
+        WHEEL_TORQUE,
+        WHEEL_VOLTAGE,
+        TRUTH_LEADER,
+        TRUTH_FOLLOWER,
+        CLOCK,
+        DIAGNOSTICS,
+        START,
+    )
+}
+
+WHEELS = ("right_wheel", "left_wheel")  # JointState names on the torque and voltage topics
+WORLD_FRAME = "world"

@@ -1,0 +1,19 @@
+from setuptools import find_packages, setup
+
+package_name = "dmr_common"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="DMR maintainers",
+    maintainer_email="maintainers@dmr.invalid",
+    description="What every DMR node shares: the topic table, the node base (declared parameters, diagnostics, main), StampSync.",
+    license="Apache-2.0",
+)
