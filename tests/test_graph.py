@@ -42,11 +42,33 @@ def kill_mid_run(tmp_path, domain_offset, module, after):
         if line.startswith("dmr: started"):
             break
     time.sleep(after)
-    pid = subprocess.run(["pgrep", "-f", module], capture_output=True, text=True).stdout.split()
-    assert pid, "".join(out)
-    os.kill(int(pid[0]), signal.SIGKILL)
+    os.kill(descendant(proc.pid, module), signal.SIGKILL)
     rest, _ = proc.communicate(timeout=120)
     return proc.returncode, "".join(out) + rest, sorted(Path(tmp_path).glob("*.mcap"))[0]
+
+
+def descendant(root: int, module: str) -> int:
+    """The pid of the process below `root` (our own launch) running `python -m module`; never a
+    process of another run on the same machine."""
+    parents, cmdlines = {}, {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                cmdlines[int(entry.name)] = (entry / "cmdline").read_bytes().split(b"\0")
+            except (OSError, IndexError, ValueError):  # gone meanwhile
+                continue
+
+    def below(pid):
+        while pid in parents:
+            pid = parents[pid]
+            if pid == root:
+                return True
+        return False
+
+    found = [p for p, cmd in cmdlines.items() if module.encode() in cmd and below(p)]
+    assert len(found) == 1, (module, found)
+    return found[0]
 
 
 def ground_truth_bytes(bag):
@@ -277,8 +299,9 @@ def test_replay_into_a_fresh_estimator_reproduces_the_estimates(fast_runs, foxgl
         }
 
     old, again = estimates(bag), estimates(new)
-    assert len(again) >= len(old) - 1 and len(old) > 150
-    assert all(again[k] == old[k] for k in again if k in old)  # bit for bit, same seed, same inputs
+    common = set(old) & set(again)
+    assert len(old) > 150 and len(common) >= len(old) - 1  # every period again (the last may be cut off)
+    assert all(again[k] == old[k] for k in common)  # bit for bit, same seed, same inputs
     assert {t for t, *_ in read_messages(new)} == {"/dmr/velocity_estimate"}
     assert set(foxglove_decode(new)) == {"/dmr/velocity_estimate"}
     assert not list(bag.parent.glob(".replay_*"))

@@ -126,7 +126,6 @@ def series(path, msgs=None) -> dict:
     )
     arr = np.array(rows, dtype=float)
     rec = {k: arr[:, i] for i, k in enumerate(keys)}
-    rec["saturated"] = (np.abs(rec["u_r"]) >= 4.999) | (np.abs(rec["u_l"]) >= 4.999)
     return rec
 
 

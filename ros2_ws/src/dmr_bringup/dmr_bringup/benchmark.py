@@ -25,13 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
+from dmr_dynamics.model import CASES
+
 from .closed_loop import simulate
 from .progress import Progress
-from .scenario import CASE_POSE_NOISE, PAPER_VELOCITY_NOISE, MocapNoise, load_scenario
+from .scenario import CASE_POSE_NOISE, PAPER_TRIALS, PAPER_VELOCITY_NOISE, MocapNoise, load_scenario
 
-CASES = ("measurement_noise", "unmodeled_dynamics", "parametric_uncertainty")
-TRIALS = ("trial1_sinusoid", "trial2_lane_change", "trial3_waypoints")
-CONTROLLERS = ("robust", "smc", "pid", "pd", "lyapunov")
+PAPER_CASES = tuple(c for c in CASES if c != "nominal")  # Section V's three
+COMPARED_CONTROLLERS = ("robust", "smc", "pid", "pd", "lyapunov")  # Table IV's
 
 # Table III: case -> controller -> per trial (e_rms x cm, y cm, th rad), (e_ss x, y, th %); 100 stands for "> 100"
 PAPER_TABLE_III = {
@@ -104,7 +105,7 @@ def _job(args):
 
 
 def run(seeds=3, duration=None, workers=None, progress=True):
-    jobs = [(t, c, k, s, duration) for c in CASES for t in TRIALS for k in CONTROLLERS for s in range(1, seeds + 1)]
+    jobs = [(t, c, k, s, duration) for c in PAPER_CASES for t in PAPER_TRIALS for k in COMPARED_CONTROLLERS for s in range(1, seeds + 1)]
     results = {}
     start = time.perf_counter()
     bar = Progress(len(jobs)) if progress else None
@@ -118,7 +119,7 @@ def run(seeds=3, duration=None, workers=None, progress=True):
     return results, time.perf_counter() - start
 
 
-def summarise(results, seeds):
+def summarise(results):
     """case -> trial -> controller -> mean and std over seeds of e_rms (cm, cm, rad), e_ss (%), sigma_u (V)."""
     out = {}
     for (trial, case, controller, _seed, _), value in results.items():
@@ -160,19 +161,19 @@ def markdown(table, elapsed, seeds) -> str:
         "| case | law | trial 1 e_rms | trial 2 e_rms | trial 3 e_rms | trial 1 e_ss | trial 2 e_ss | trial 3 e_ss |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for case in CASES:
+    for case in PAPER_CASES:
         for controller, label in (("smc", "tau_SMC"), ("robust", "tau_SMC + Delta tau")):
             cells_rms, cells_ss = [], []
-            for i, trial in enumerate(TRIALS):
+            for i, trial in enumerate(PAPER_TRIALS):
                 e = table[case][trial][controller]
                 paper_rms, paper_ss = PAPER_TABLE_III[case][controller][i]
                 cells_rms.append(f"{_fmt(e['e_rms']) if 'e_rms' in e else 'failed'} [{paper_rms}]")
                 cells_ss.append(f"{_fmt(e['e_ss'], (1, 1, 1)) if 'e_ss' in e else 'failed'} [{paper_ss}]")
             lines.append(f"| {case} | {label} | " + " | ".join(cells_rms + cells_ss) + " |")
     lines += ["", "Steady-state improvement of SMC + Delta tau over SMC (footnote 1, percentage points):", ""]
-    for case in CASES:
-        ours = [table[case][t]["robust"].get("e_ss", (100, 100, 100)) for t in TRIALS]
-        theirs = [table[case][t]["smc"].get("e_ss", (100, 100, 100)) for t in TRIALS]
+    for case in PAPER_CASES:
+        ours = [table[case][t]["robust"].get("e_ss", (100, 100, 100)) for t in PAPER_TRIALS]
+        theirs = [table[case][t]["smc"].get("e_ss", (100, 100, 100)) for t in PAPER_TRIALS]
         lines.append(f"- {case}: ours {improvement(ours, theirs):.1f}, paper {PAPER_IMPROVEMENT_III[case]}")
     lines += [
         "",
@@ -182,20 +183,21 @@ def markdown(table, elapsed, seeds) -> str:
         " sigma_u trial 1 | sigma_u trial 2 | sigma_u trial 3 |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for controller in CONTROLLERS:
+    for controller in COMPARED_CONTROLLERS:
         cells = []
         paper = PAPER_TABLE_IV.get(controller)
-        entries = [table[c][t][controller] for c, t in zip(TABLE_IV_CASES, TRIALS)]
+        entries = [table[c][t][controller] for c, t in zip(TABLE_IV_CASES, PAPER_TRIALS)]
         for key, digits, k in (("e_rms", (2, 2, 3), 0), ("e_ss", (1, 1, 1), 1), ("sigma_u", (2, 2), 2)):
             for i, e in enumerate(entries):
                 ref = f" [{paper[i][k]}]" if paper else ""
                 cells.append(f"{_fmt(e[key], digits) if key in e else 'failed'}{ref}")
         lines.append(f"| {controller} | " + " | ".join(cells) + " |")
-    ours = [table[c][t]["robust"].get("e_ss", (100,) * 3) for c, t in zip(TABLE_IV_CASES, TRIALS)]
+    ours = [table[c][t]["robust"].get("e_ss", (100,) * 3) for c, t in zip(TABLE_IV_CASES, PAPER_TRIALS)]
     lines += ["", "Steady-state improvement of ours over each (footnote 1, per trial, percentage points):", ""]
     for other in ("smc", "pid", "pd", "lyapunov"):
         per = [
-            average_ss(table[c][t][other].get("e_ss", (100,) * 3)) - average_ss(o) for (c, t), o in zip(zip(TABLE_IV_CASES, TRIALS), ours)
+            average_ss(table[c][t][other].get("e_ss", (100,) * 3)) - average_ss(o)
+            for (c, t), o in zip(zip(TABLE_IV_CASES, PAPER_TRIALS), ours)
         ]
         paper = f"; paper over PID {PAPER_IMPROVEMENT_IV_PID}" if other == "pid" else ""
         lines.append(f"- over {other}: " + ", ".join(f"{v:.1f}" for v in per) + paper)
@@ -273,7 +275,7 @@ def main(argv=None) -> int:
     )
     args = parser.parse_args(argv)
     results, elapsed = run(args.seeds, args.duration, args.workers)
-    table = summarise(results, args.seeds)
+    table = summarise(results)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     text = markdown(table, elapsed, args.seeds)

@@ -20,7 +20,7 @@ Metrics (tracking errors are of the *true* leader pose against the reference):
   diagonal of the bounding box of the desired leader path, for theta pi rad. The paper does not
   state its denominator.
 * voltage_std {right, left}: standard deviation of each wheel's voltage (control effort).
-* saturation_fraction: share of periods in which a wheel voltage hit the limit.
+* saturation_fraction: share of periods in which a wheel voltage is at the limit.
 * estimation_rmse / measurement_rmse {v, w}: the velocity source's and the raw measurement's
   RMSE against the true v1, w1 after the transient (when the source is not `ideal`).
 """
@@ -34,6 +34,7 @@ import numpy as np
 
 from dmr_controller.base import Observation
 from dmr_dynamics.mocap import Mocap
+from dmr_dynamics.model import DMRParams
 from dmr_dynamics.plant import Plant
 from dmr_estimator.particle_filter import ParticleFilter
 
@@ -128,7 +129,6 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
     T = 1.0 / scenario.rate_hz
     n = int(round(scenario.duration * scenario.rate_hz))
     rec = {k: np.zeros(n) for k in SERIES}
-    rec["saturated"] = np.zeros(n, dtype=bool)
     voltage = (0.0, 0.0)
     for k in range(n):
         t = k * T
@@ -140,7 +140,7 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
         velocity = (v1, w1) if scenario.estimator == "ideal" else source.update(t, obs, measured, voltage)
         ref = traj.sample(t)
         tau, _ = controller.step(obs, velocity, ref, T)
-        vr, vl, clamped = motor.voltages(tau[0], tau[1], velocity[0], velocity[1])
+        vr, vl, _ = motor.voltages(tau[0], tau[1], velocity[0], velocity[1])
         voltage = (vr, vl)
         cov = source.covariance if source.covariance is not None else np.zeros((2, 2))
         row = (
@@ -169,16 +169,23 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
         )
         for key, value in zip(SERIES, row):
             rec[key][k] = value
-        rec["saturated"][k] = clamped
         plant.step(T, voltage)
     return SimResult(scenario, rec, compute_metrics(rec, scenario.transient, scenario.estimator))
+
+
+def saturation_fraction(u_r, u_l, voltage_limit: float) -> float:
+    """Share of periods in which a wheel voltage is at the limit: clamped by the motor map, or
+    commanded there by a controller that saturates its torque (half a millivolt, the link's
+    resolution, counts as there)."""
+    at = (np.abs(u_r) >= voltage_limit - 5e-4) | (np.abs(u_l) >= voltage_limit - 5e-4)
+    return float(np.mean(at)) if len(at) else 0.0
 
 
 def _rms(a) -> float:
     return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
 
 
-def compute_metrics(rec: dict, transient: float, estimator: str = "measured") -> dict:
+def compute_metrics(rec: dict, transient: float, estimator: str = "measured", voltage_limit: float = DMRParams.voltage_limit) -> dict:
     """The paper's metrics from recorded series (also used by the bag reports)."""
     ex, ey = rec["x"] - rec["x_d"], rec["y"] - rec["y_d"]
     eth = (rec["th1"] - rec["th1_d"] + np.pi) % (2 * np.pi) - np.pi
@@ -193,7 +200,7 @@ def compute_metrics(rec: dict, transient: float, estimator: str = "measured") ->
             "theta": float(100 * np.max(np.abs(eth[steady]), initial=0.0) / math.pi),
         },
         "voltage_std": {"right": float(np.std(rec["u_r"])), "left": float(np.std(rec["u_l"]))},
-        "saturation_fraction": float(np.mean(rec["saturated"])) if len(rec["saturated"]) else 0.0,
+        "saturation_fraction": saturation_fraction(rec["u_r"], rec["u_l"], voltage_limit),
     }
     metrics["e_ss"]["mean"] = float(np.mean(list(metrics["e_ss"].values())))
     if estimator != "ideal" and "v_est" in rec:

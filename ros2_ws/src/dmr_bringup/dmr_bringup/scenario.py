@@ -47,6 +47,10 @@ CASE_POSE_NOISE = {
     "parametric_uncertainty": (0.001, 0.005),
 }
 PAPER_VELOCITY_NOISE = (0.1, 0.3)  # m/s on v1, rad/s on w1 (Section V-A)
+# the shipped scenarios that stand for the paper's three trials
+PAPER_TRIALS = ("trial1_sinusoid", "trial2_lane_change", "trial3_waypoints")
+# `plant:` of a robot unlike its model, as real robots are (the tuner's and the tests' second plant)
+REALISTIC_ROBOT = {"coulomb_friction": 0.006, "motor_deadband": 0.5, "actuation_delay": 0.05, "m2": 0.8}
 
 
 @dataclass(frozen=True)

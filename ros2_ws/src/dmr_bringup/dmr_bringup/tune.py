@@ -20,21 +20,17 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from .closed_loop import simulate
-from .scenario import load_scenario
+from .scenario import PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
 
-TRIALS = ("trial1_sinusoid", "trial2_lane_change", "trial3_waypoints")
 BOUNDS = [(0.5, 5.0), (0.5, 6.0), (1.0, 10.0), (1.0, 8.0), (2.0, 60.0)]  # lambda1, kappa1, lambda3, kappa2, gamma
-
-
-REAL_ROBOT = {"coulomb_friction": 0.006, "motor_deadband": 0.5, "actuation_delay": 0.05, "m2": 0.8}
 
 
 def cost(x, controller="robust", duration=30.0):
     l1, k1, l3, k2, gamma = x
     params = {"lambdas": (l1, 0.2, l3, 0.2), "kappa": (k1, k2), "gamma": gamma}
     total, n = 0.0, 0
-    for name in TRIALS:
-        for plant in ({}, REAL_ROBOT):
+    for name in PAPER_TRIALS:
+        for plant in ({}, REALISTIC_ROBOT):
             scenario = load_scenario(name).with_(controller=controller, controller_params=params, duration=duration, plant=plant)
             try:
                 m = simulate(scenario).metrics

@@ -22,8 +22,8 @@ def test_footnote_1_on_the_papers_table_iv():
 
 def test_a_small_matrix_runs_and_tabulates(tmp_path):
     results, elapsed = B.run(seeds=1, duration=12.0, workers=2, progress=False)
-    assert len(results) == len(B.CASES) * len(B.TRIALS) * len(B.CONTROLLERS)
-    table = B.summarise(results, 1)
+    assert len(results) == len(B.PAPER_CASES) * len(B.PAPER_TRIALS) * len(B.COMPARED_CONTROLLERS)
+    table = B.summarise(results)
     text = B.markdown(table, elapsed, 1)
     assert "Table III" in text and "Table IV" in text and "[(6, 6.8, 0.07)]" in text
     assert table["unmodeled_dynamics"]["trial2_lane_change"]["robust"]["e_rms"][0] < 5.0  # cm

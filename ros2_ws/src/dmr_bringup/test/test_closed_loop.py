@@ -8,12 +8,8 @@ import numpy as np
 import pytest
 
 from dmr_bringup.closed_loop import simulate
-from dmr_bringup.scenario import MocapNoise, load_scenario, parse_scenario, shipped_scenarios
+from dmr_bringup.scenario import PAPER_TRIALS, REALISTIC_ROBOT, MocapNoise, Offset, load_scenario, parse_scenario, shipped_scenarios
 from dmr_dynamics.model import JackknifeError
-
-TRIALS = ["trial1_sinusoid", "trial2_lane_change", "trial3_waypoints"]
-# friction, a motor deadband, actuation delay and a heavier follower: what real robots add
-REAL_ROBOT = {"coulomb_friction": 0.006, "motor_deadband": 0.5, "actuation_delay": 0.05, "m2": 0.8}
 
 
 def position_error(result):
@@ -26,11 +22,11 @@ def run(name, **changes):
 
 
 def test_three_trials_are_shipped():
-    assert set(TRIALS) <= set(shipped_scenarios())
+    assert set(PAPER_TRIALS) <= set(shipped_scenarios())
 
 
 @pytest.mark.parametrize("controller", ["robust", "smc"])
-@pytest.mark.parametrize("name", TRIALS)
+@pytest.mark.parametrize("name", PAPER_TRIALS)
 def test_converges_on_the_nominal_model(name, controller):
     result = run(name, controller=controller, case="nominal", estimator="ideal", noise=MocapNoise(0, 0, 0, 0))
     steady = result.metrics["e_rms_steady"]
@@ -41,7 +37,7 @@ def test_converges_on_the_nominal_model(name, controller):
     assert ex0 > 0.05
 
 
-@pytest.mark.parametrize("name", TRIALS)
+@pytest.mark.parametrize("name", PAPER_TRIALS)
 def test_robust_at_least_as_good_as_smc_under_the_papers_uncertainties(name):
     for case in ("unmodeled_dynamics", "parametric_uncertainty"):
         robust = run(name, controller="robust", case=case, estimator="ideal")
@@ -49,14 +45,14 @@ def test_robust_at_least_as_good_as_smc_under_the_papers_uncertainties(name):
         assert position_error(robust) <= 1.05 * position_error(smc) + 5e-4, (case, robust.metrics, smc.metrics)
 
 
-@pytest.mark.parametrize("name", TRIALS)
+@pytest.mark.parametrize("name", PAPER_TRIALS)
 def test_robust_clearly_better_on_a_robot_unlike_its_model(name):
-    errors = {c: position_error(run(name, controller=c, plant=REAL_ROBOT)) for c in ("robust", "smc", "pid", "pd", "lyapunov")}
+    errors = {c: position_error(run(name, controller=c, plant=REALISTIC_ROBOT)) for c in ("robust", "smc", "pid", "pd", "lyapunov")}
     assert errors["robust"] < 0.5 * errors["smc"], errors
     assert errors["robust"] < min(errors[c] for c in ("pid", "pd", "lyapunov")), errors
 
 
-@pytest.mark.parametrize("name", TRIALS)
+@pytest.mark.parametrize("name", PAPER_TRIALS)
 def test_robust_beats_the_baselines_in_the_papers_setting(name):
     errors = {c: position_error(run(name, controller=c)) for c in ("robust", "pid", "pd", "lyapunov")}
     assert errors["robust"] < min(errors[c] for c in ("pid", "pd", "lyapunov")), errors
@@ -108,11 +104,15 @@ def test_plant_substep_is_converged():
 
 
 def test_metrics_and_measurement_rmse():
-    m = run("trial1_sinusoid", duration=20.0, estimator="measured").metrics
+    result = run("trial1_sinusoid", duration=20.0, estimator="measured", initial_offset=Offset(x=-0.3))
+    m, s = result.metrics, result.series
     assert set(m["e_rms"]) == {"x", "y", "theta"} and set(m["voltage_std"]) == {"right", "left"}
     assert 0.07 < m["measurement_rmse"]["v"] < 0.13 and 0.2 < m["measurement_rmse"]["w"] < 0.4
     assert m["estimation_rmse"] == m["measurement_rmse"]  # estimator: measured uses the raw measurement
-    assert 0 <= m["saturation_fraction"] <= 1
+    # 30 cm behind the reference, the first command is at the limit: the controller saturates its
+    # torque to what 5 V gives, so the voltage lands on 5 V without the motor map clamping it
+    at_limit = (np.abs(s["u_r"]) >= 5.0 - 1e-9) | (np.abs(s["u_l"]) >= 5.0 - 1e-9)
+    assert at_limit[0] and m["saturation_fraction"] == pytest.approx(at_limit.mean()) and m["saturation_fraction"] < 0.2
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,59 @@
+"""The node base on a real rclpy node: dataclass sections with infinity, named errors, diagnostics."""
+
+import math
+from dataclasses import dataclass
+
+import pytest
+import rclpy
+from dmr_common.node import INFINITY, DMRNode, Param, ParameterError, positive, status
+from rclpy.parameter import Parameter
+
+
+@dataclass(frozen=True)
+class Limits:
+    gain: float = 1.0
+    cap: float = math.inf
+    pair: tuple = (1.0, 2.0)
+
+    def __post_init__(self):
+        if self.gain <= 0:
+            raise ValueError(f"gain must be > 0, got {self.gain}")
+
+
+class Probe(DMRNode):
+    PARAMS = [Param("rate_hz", 10.0, "a rate", positive, "> 0")]
+
+    def __init__(self, **kwargs):
+        super().__init__("probe", **kwargs)
+        self.limits = self.declare_section("limits", Limits)
+
+    def diagnostics(self):
+        return status("probe: test", "fine", rate=self.cfg["rate_hz"])
+
+
+def make(**overrides):
+    context = rclpy.Context()
+    context.init()
+    try:
+        node = Probe(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        values = node.cfg, node.limits, {p.name: p.value for p in node.get_parameters(["limits.cap"])}
+        node.destroy_node()
+        return values
+    finally:
+        context.shutdown()
+
+
+def test_infinity_is_declared_as_a_large_number_and_read_back_as_inf():
+    cfg, limits, declared = make()
+    assert declared["limits.cap"] == INFINITY and limits.cap == math.inf and limits.pair == (1.0, 2.0)
+    _, limits, _ = make(**{"limits.cap": 3.0, "limits.pair": [4.0, 5.0]})
+    assert limits.cap == 3.0 and limits.pair == (4.0, 5.0)
+
+
+def test_errors_name_the_parameter():
+    with pytest.raises(ParameterError, match="'rate_hz'.*> 0"):
+        make(rate_hz=-1.0)
+    with pytest.raises(ParameterError, match="'limits.\\*'.*gain must be > 0"):
+        make(**{"limits.gain": 0.0})
+    with pytest.raises(ParameterError, match="'limits.gain'"):
+        make(**{"limits.gain": "high"})
