@@ -312,18 +312,8 @@ def test_launch_replay_needs_a_dmr_bag(tmp_path, fast_runs):
 
     plain = tmp_path / "plain.mcap"
     BagWriter(plain).close()
-    result = subprocess.run(
-        [sys.executable, "-m", "dmr_bringup.cli", "launch", "replay", str(plain), "--nodes", "estimator"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert result.returncode == 2 and "no run configuration" in result.stderr
     _, bag = fast_runs[0]
-    result = subprocess.run(
-        [sys.executable, "-m", "dmr_bringup.cli", "launch", "replay", str(bag), "--nodes", "planner"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert result.returncode == 2 and "--nodes takes" in result.stderr
+    for path, nodes, message in ((plain, "estimator", "no run configuration"), (bag, "planner", "--nodes takes")):
+        cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "replay", str(path), "--nodes", nodes]
+        result = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and message in result.stderr, result.stderr
