@@ -2,7 +2,7 @@
 
 The three cases (measurement noise, unmodeled dynamics, parametric uncertainty) x the three
 shipped trials x the five controllers (robust, smc, pid, pd, lyapunov), several seeds each, with
-the particle filter in the loop, in parallel over the cores. Written as Markdown and JSON, with
+the particle filter in the loop, in parallel on a Dask cluster (local by default, `--scheduler`). Written as Markdown and JSON, with
 the paper's published numbers beside ours.
 
 Improvement (footnote 1 of the paper): per trial the average steady-state error is
@@ -20,7 +20,6 @@ import json
 import os
 import sys
 import time
-from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +27,7 @@ import numpy as np
 from dmr_dynamics.model import CASES
 
 from .closed_loop import simulate
+from .cluster import as_completed_results, dask_client
 from .progress import Progress
 from .scenario import CASE_POSE_NOISE, PAPER_TRIALS, PAPER_VELOCITY_NOISE, MocapNoise, load_scenario
 
@@ -104,13 +104,14 @@ def _job(args):
     return args, {"e_rms": m["e_rms"], "e_ss": m["e_ss"], "voltage_std": m["voltage_std"]}
 
 
-def run(seeds=3, duration=None, workers=None, progress=True):
+def run(seeds=3, duration=None, workers=None, progress=True, scheduler=None):
+    """Every cell of Tables III and IV on `seeds` seeds, on a Dask cluster (cluster.dask_client)."""
     jobs = [(t, c, k, s, duration) for c in PAPER_CASES for t in PAPER_TRIALS for k in COMPARED_CONTROLLERS for s in range(1, seeds + 1)]
     results = {}
     start = time.perf_counter()
     bar = Progress(len(jobs)) if progress else None
-    with Pool(workers or os.cpu_count() or 1) as pool:
-        for i, (key, value) in enumerate(pool.imap_unordered(_job, jobs), 1):
+    with dask_client(scheduler, workers) as client:
+        for i, (_, (key, value)) in enumerate(as_completed_results(client, _job, jobs), 1):
             results[key] = value
             if bar:
                 bar.update(i)
@@ -265,7 +266,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--duration", type=float, help="override the trials' durations (s)")
     parser.add_argument("--out", default="bench", help="folder for tables.md and tables.json")
-    parser.add_argument("--workers", type=int)
+    parser.add_argument("--workers", type=int, help="local cluster: worker processes (default: one per core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://HOST:8786); default: a local cluster")
     parser.add_argument(
         "--graph",
         nargs="*",
@@ -274,7 +276,7 @@ def main(argv=None) -> int:
         "(default cell: trial1_sinusoid:measurement_noise:robust)",
     )
     args = parser.parse_args(argv)
-    results, elapsed = run(args.seeds, args.duration, args.workers)
+    results, elapsed = run(args.seeds, args.duration, args.workers, scheduler=args.scheduler)
     table = summarise(results)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

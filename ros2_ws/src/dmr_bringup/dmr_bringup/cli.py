@@ -14,6 +14,7 @@ BENCHMARKS = {
     "controller": REPO / "ros2_ws/src/dmr_controller/benchmarks/bench_controller.py",
     "estimator": REPO / "ros2_ws/src/dmr_estimator/benchmarks/bench_estimator.py",
     "graph": REPO / "ros2_ws/src/dmr_bringup/benchmarks/bench_graph.py",
+    "sweep": REPO / "ros2_ws/src/dmr_bringup/benchmarks/bench_sweep.py",
 }
 
 
@@ -139,6 +140,7 @@ OWN_PARSERS = {
     "tune": ("tune", "search SMC gains by differential evolution (the defaults' procedure)"),
     "report": ("report", "metrics, figures and a Markdown summary of a bag"),
     "replay": ("replay", "republish a bag with its original timing (ros2 bag play)"),
+    "sweep": ("sweep", "many library runs over scenario keys, on a local or a real Dask cluster"),
 }
 
 

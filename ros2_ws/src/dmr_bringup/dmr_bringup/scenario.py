@@ -22,7 +22,7 @@ plant: {m1: 0.8, coulomb_friction: 0.004, actuation_delay: 0.05}   # the true ro
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import yaml
@@ -88,6 +88,10 @@ class Scenario:
     def effects(self) -> PlantEffects:
         fields_of_params = {f.name for f in fields(DMRParams)}
         return PlantEffects.from_dict({k: v for k, v in self.plant.items() if k not in fields_of_params})
+
+    def to_dict(self) -> dict:
+        """The scenario as the mapping parse_scenario reads (plain data: YAML, JSON, a worker)."""
+        return asdict(self)
 
     def with_(self, **changes) -> Scenario:
         data = {f.name: getattr(self, f.name) for f in fields(self)}

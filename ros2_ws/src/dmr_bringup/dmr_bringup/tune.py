@@ -20,6 +20,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from .closed_loop import simulate
+from .cluster import dask_client, ordered_map
 from .scenario import PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
 
 BOUNDS = [(0.5, 5.0), (0.5, 6.0), (1.0, 10.0), (1.0, 8.0), (2.0, 60.0)]  # lambda1, kappa1, lambda3, kappa2, gamma
@@ -47,19 +48,21 @@ def main(argv=None) -> int:
     parser.add_argument("--generations", type=int, default=8)
     parser.add_argument("--popsize", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--workers", type=int, help="local cluster: worker processes (default: one per core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://HOST:8786); default: a local cluster")
     args = parser.parse_args(argv)
-    result = differential_evolution(
-        cost,
-        BOUNDS,
-        maxiter=args.generations,
-        popsize=args.popsize,
-        seed=args.seed,
-        workers=args.workers,
-        updating="deferred",
-        polish=False,
-        disp=True,
-    )
+    with dask_client(args.scheduler, args.workers) as client:
+        result = differential_evolution(
+            cost,
+            BOUNDS,
+            maxiter=args.generations,
+            popsize=args.popsize,
+            seed=args.seed,
+            workers=ordered_map(client),  # each generation's candidates, spread over the cluster
+            updating="deferred",
+            polish=False,
+            disp=True,
+        )
     names = ("lambda1", "kappa1", "lambda3", "kappa2", "gamma")
     print("best:", ", ".join(f"{n} = {v:.3g}" for n, v in zip(names, result.x)), f"cost {result.fun * 100:.3f} cm")
     from dmr_controller.smc import PRESETS

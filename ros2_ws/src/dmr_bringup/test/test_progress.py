@@ -29,7 +29,16 @@ def test_on_a_terminal_the_bar_is_redrawn_in_place():
         for i in range(1, 21):
             bar.update(i)
         bar.close()
-    text = os.read(master, 65536).decode()
+    chunks = []
+    while True:  # everything written, however the pty splits it; EIO once the slave side is closed
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
     os.close(master)
+    text = b"".join(chunks).decode()
     assert text.count("\r") == 20 and text.count("\n") == 1
     assert text.rsplit("\r", 1)[1].startswith("[" + "#" * 30 + "] 20/20 runs")
