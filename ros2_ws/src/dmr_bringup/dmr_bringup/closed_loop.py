@@ -181,6 +181,18 @@ def saturation_fraction(u_r, u_l, voltage_limit: float) -> float:
     return float(np.mean(at)) if len(at) else 0.0
 
 
+def consistency(rec: dict, mask) -> dict:
+    """How honest the reported (v1, w1) covariance is: the share of periods whose true velocity lies
+    in the 95 % ellipse (about 0.95 for an honest filter, less when it is overconfident) and the
+    mean normalised estimation error squared, e^T P^-1 e (2 for an honest 2-D estimate)."""
+    e = np.stack([rec["v_est"] - rec["v1"], rec["w_est"] - rec["w1"]], axis=-1)[mask]
+    P = np.stack([np.stack([rec["cov_vv"], rec["cov_vw"]], -1), np.stack([rec["cov_vw"], rec["cov_ww"]], -1)], -2)[mask]
+    if not len(e):
+        return {"coverage_95": float("nan"), "nees": float("nan")}
+    nees = np.einsum("ni,nij,nj->n", e, np.linalg.inv(P + 1e-12 * np.eye(2)), e)
+    return {"coverage_95": float(np.mean(nees <= 5.991)), "nees": float(np.mean(nees))}  # chi2(2) 95 %: 5.991
+
+
 def _rms(a) -> float:
     return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
 
@@ -206,4 +218,6 @@ def compute_metrics(rec: dict, transient: float, estimator: str = "measured", vo
     if estimator != "ideal" and "v_est" in rec:
         metrics["estimation_rmse"] = {"v": _rms((rec["v_est"] - rec["v1"])[steady]), "w": _rms((rec["w_est"] - rec["w1"])[steady])}
         metrics["measurement_rmse"] = {"v": _rms((rec["v_meas"] - rec["v1"])[steady]), "w": _rms((rec["w_meas"] - rec["w1"])[steady])}
+        if estimator == "particle_filter" and "cov_vv" in rec:
+            metrics["estimate_consistency"] = consistency(rec, steady)
     return metrics

@@ -1,4 +1,6 @@
-"""Speed of the particle filter: `./dmr bench estimator`.
+"""Speed of the particle filter: `./dmr bench estimator`; its accuracy and the honesty of its
+covariance (coverage of the 95 % ellipse, NEES) per trial and plant: `./dmr bench estimator
+--accuracy ['{PFConfig field: value, ...}']`.
 
 Prints the time per filter step at 200, 1,000 and 10,000 particles, and the ratio against the
 baseline kept here: Algorithm 1 written directly, one particle at a time (scalar model, RK4 per
@@ -63,6 +65,13 @@ def inputs(steps=12):
 
 
 def main(argv=None):
+    """`--accuracy [YAML]`: the accuracy and honesty table instead (YAML: PFConfig overrides)."""
+    argv = list(argv or [])
+    if argv[:1] == ["--accuracy"]:
+        import yaml
+
+        accuracy(yaml.safe_load(argv[1]) if len(argv) > 1 else {})
+        return 0
     data = inputs()
     results = {}
     for n in (200, 1000, 10_000):
@@ -84,6 +93,25 @@ def main(argv=None):
     print(f"baseline loop over particles, 1000: {loop * 1e3:8.2f} ms/step")
     print(f"speed-up at 1000 particles: {loop / results[1000]:.0f}x")
     return 0
+
+
+def accuracy(estimator_params: dict):
+    """Accuracy and honesty of the estimate on each shipped trial, on the idealised plant, the
+    tune's realistic robot, and that robot with a motor gain spread and the plant's disturbance."""
+    from dmr_bringup.closed_loop import simulate
+    from dmr_bringup.scenario import PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
+
+    plants = {"idealised": {}, "realistic": REALISTIC_ROBOT, "realistic+": {**REALISTIC_ROBOT, "motor_gain_spread": 0.1, "tau_d": 0.002}}
+    print(f"estimate against truth after the transient (40 s runs, estimator_params {estimator_params or 'default'}):")
+    print("  plant       trial                v/meas  w/meas  coverage95  NEES   e_rms x+y")
+    for plant_name, plant in plants.items():
+        for trial in PAPER_TRIALS:
+            m = simulate(load_scenario(trial).with_(plant=plant, estimator_params=estimator_params, duration=40.0)).metrics
+            est, mea, c, e = m["estimation_rmse"], m["measurement_rmse"], m["estimate_consistency"], m["e_rms_steady"]
+            print(
+                f"  {plant_name:11s} {trial:20s} {est['v'] / mea['v']:6.2f}  {est['w'] / mea['w']:6.2f}  "
+                f"{c['coverage_95']:10.3f}  {c['nees']:5.2f}  {(e['x'] + e['y']) * 100:6.2f} cm"
+            )
 
 
 if __name__ == "__main__":

@@ -27,6 +27,14 @@ One step (`update`), for I particles at once (numpy, no loop over particles):
    when the effective sample size falls below `ess_threshold` * I; then roughening (jitter of
    `roughening` * spread * I^(-1/2)) against sample impoverishment.
 
+For a robot unlike its model, three levers (off by default; `./dmr bench estimator --accuracy`
+prints what they do per trial and plant): `delay_walk`, each particle's share of the period still
+under the previous command (an actuation delay, inferred like the bias); `adapt_rate`, process
+noise from the velocity innovations beyond their expected scatter (covariance matching), so that
+a filter whose model is wrong widens instead of claiming a certainty it does not have;
+`min_ess`, likelihood tempering that keeps the effective sample size from collapsing when the
+likelihood is sharper than the prediction deserves (with `pose_likelihood` above all).
+
 From particles spread at random around a first guess (0.2 m/s, 0.6 rad/s), the estimate is
 within 0.03 m/s and 0.15 rad/s of the truth after 20 steps (2 s at 10 Hz; a test holds it).
 
@@ -68,6 +76,9 @@ class PFConfig:
     max_gap: float = 1.0  # s; a longer gap between poses reinitialises the filter
     bias_init: float = 0.005  # N m, spread of each particle's wheel-torque bias at start
     bias_walk: float = 0.0003  # N m per step, random walk of the bias
+    min_ess: float = 0.0  # temper the likelihood so that the effective sample size stays >= this * I (0: off)
+    adapt_rate: float = 0.0  # covariance matching: weight of each step's innovation in the process noise (0: off)
+    delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
 
     def __post_init__(self):
         if not (isinstance(self.particles, int) and self.particles >= 2):
@@ -76,10 +87,12 @@ class PFConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"estimator.{name} must be a positive number, got {value!r}")
-        for name in ("process_v", "process_w", "roughening", "bias_init", "bias_walk"):
+        for name in ("process_v", "process_w", "roughening", "bias_init", "bias_walk", "min_ess", "adapt_rate", "delay_walk"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"estimator.{name} must be a number >= 0, got {value!r}")
+        if self.min_ess > 1 or self.adapt_rate > 1:
+            raise ValueError(f"estimator.min_ess and adapt_rate must be in [0, 1], got {self.min_ess!r}, {self.adapt_rate!r}")
         if not 0 < self.ess_threshold <= 1:
             raise ValueError(f"estimator.ess_threshold must be in (0, 1], got {self.ess_threshold!r}")
         if self.resampler not in RESAMPLERS:
@@ -149,7 +162,11 @@ class ParticleFilter:
         w = w0 + cfg.init_w * self.rng.standard_normal(n)
         self.z = np.column_stack([v * math.cos(pose[2] - pose[3]), w])
         self.bias = cfg.bias_init * self.rng.standard_normal((n, 2))
+        self.delay_share = self.rng.random(n) if cfg.delay_walk > 0 else np.zeros(n)
+        self._previous_voltage = np.zeros(2)
         self.weights = np.full(n, 1.0 / n)
+        self._innovation_sq = np.array([cfg.sigma_v, cfg.sigma_w]) ** 2  # as if the model were right
+        self._extra_q = np.zeros(2)
 
     # ------------------------------------------------------------------ input checks
     def _reject(self, reason: str, t):
@@ -213,7 +230,13 @@ class ParticleFilter:
         cfg, p, m = self.config, self.params, self.model
         n = len(self.z)
         lim = p.voltage_limit
-        drive = (p.motor_gain * np.clip(voltage, -lim, lim))[:, None] + self.bias.T  # (2, I)
+        applied = np.clip(voltage, -lim, lim)[:, None]
+        if cfg.delay_walk > 0:
+            # each particle's share of the period still under the previous command (actuation delay):
+            # the mean voltage over the period, which is what moves the robot over it
+            previous = np.clip(self._previous_voltage, -lim, lim)[:, None]
+            applied = applied + (previous - applied) * self.delay_share[None, :]
+        drive = p.motor_gain * applied + self.bias.T  # (2, I)
         # each particle starts from its own draw of the (noisy) mocap pose, so that the spread of the
         # predictions carries the pose noise too, the hitch angle's above all
         jitter = self.rng.standard_normal((4, n)) * np.array(
@@ -245,9 +268,13 @@ class ParticleFilter:
         predicted_pose, z = self._propagate(self._pose, voltage, dt)
         # process noise on (v1, w1), expressed on z at the predicted hitch angle
         c = np.cos(predicted_pose[:, 2] - predicted_pose[:, 3])
-        z[:, 0] += cfg.process_v * c * self.rng.standard_normal(n)
-        z[:, 1] += cfg.process_w * self.rng.standard_normal(n)
+        q_v, q_w = np.sqrt(np.array([cfg.process_v, cfg.process_w]) ** 2 + self._extra_q)
+        z[:, 0] += q_v * c * self.rng.standard_normal(n)
+        z[:, 1] += q_w * self.rng.standard_normal(n)
         self.bias += cfg.bias_walk * self.rng.standard_normal(self.bias.shape)
+        if cfg.delay_walk > 0:
+            self.delay_share = np.clip(self.delay_share + cfg.delay_walk * self.rng.standard_normal(n), 0.0, 1.0)
+        self._previous_voltage = np.asarray(voltage, dtype=float)
         # particles that diverged or reached the jack-knife get no weight (and are resampled away)
         good = np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(predicted_pose), axis=1) & (np.abs(c) > JACKKNIFE_COS_MIN)
         self.stats["particles lost"] += int(n - good.sum())
@@ -255,11 +282,15 @@ class ParticleFilter:
         z[~good] = 0.0
         predicted_pose[~good] = pose
         v, w = z[:, 0] / c, z[:, 1]
+        if measured is not None and cfg.adapt_rate > 0 and good.any():
+            self._match_covariance(v[good], w[good], self.weights[good], measured)
         with np.errstate(all="ignore"):  # lost particles are masked out below
-            logw = self._log_likelihood(predicted_pose, pose, v, w, measured)
-        logw = np.where(good, logw, -np.inf)
+            loglik = self._log_likelihood(predicted_pose, pose, v, w, measured)
+        loglik = np.where(good, loglik, -np.inf)
         if not good.any():
-            logw[:] = np.nan  # nothing left: recover below
+            loglik[:] = np.nan  # nothing left: recover below
+        logprior = np.log(np.maximum(self.weights, 1e-300))
+        logw = logprior + self._tempered(loglik, logprior)
         logw -= logw.max()
         weights = np.exp(logw)
         total = weights.sum()
@@ -269,9 +300,56 @@ class ParticleFilter:
             return
         self._finish_step(z, weights, pose, c, n)
 
+    def _match_covariance(self, v, w, weights, measured):
+        """Process noise from the innovations (covariance matching): the measured velocity minus
+        the predicted mean has variance P_pred + R when the model is right. What its running mean
+        square shows beyond that is model error (friction, delay, a deadband, a disturbance the
+        model does not have), added as process noise from the next step on, so that the cloud,
+        and the covariance the filter reports, are as wide as the filter's real error."""
+        cfg = self.config
+        weights = weights / weights.sum()
+        predicted = np.column_stack([v, w])
+        mean = weights @ predicted
+        spread = weights @ (predicted - mean) ** 2
+        a = cfg.adapt_rate
+        self._innovation_sq = (1 - a) * self._innovation_sq + a * (np.asarray(measured) - mean) ** 2
+        expected = np.array([cfg.sigma_v, cfg.sigma_w]) ** 2 + spread
+        # the running mean of a squared Gaussian innovation scatters by sqrt(2) * expected *
+        # sqrt(a / (2 - a)); only what lies beyond twice that is evidence of model error (else the
+        # scatter alone, clipped at zero, would inflate the noise of a filter whose model is right)
+        scatter = 2.0 * math.sqrt(2.0) * expected * math.sqrt(a / (2.0 - a))
+        excess = self._innovation_sq - expected - scatter
+        self._extra_q = np.clip((1 - a) * self._extra_q + a * excess, 0.0, None)
+
+    def _tempered(self, loglik, logprior):
+        """loglik * beta, beta in (0, 1] the largest that keeps the effective sample size at
+        `min_ess` * I or more. Where the model is wrong the likelihood is sharper than the
+        prediction deserves and the weights collapse on a few particles, which then claim a
+        certainty nobody has; tempering trusts the measurement only as far as the particle cloud
+        can follow it (the tempering of sequential Monte Carlo samplers, one step of it)."""
+        target = self.config.min_ess * len(loglik)
+        if target <= 0 or not np.isfinite(loglik).any():
+            return loglik
+        finite = np.isfinite(loglik)
+        centred = np.where(finite, loglik - loglik[finite].max(), -np.inf)
+
+        def ess(beta):
+            logw = logprior + beta * centred
+            w = np.exp(logw - logw[finite].max())
+            return w.sum() ** 2 / (w * w).sum()
+
+        if ess(1.0) >= target:
+            return loglik
+        low, high = 0.0, 1.0
+        for _ in range(20):  # bisection: ess falls as beta grows
+            mid = 0.5 * (low + high)
+            low, high = (mid, high) if ess(mid) >= target else (low, mid)
+        self.stats["tempered"] += 1
+        return np.where(finite, low * centred, -np.inf)
+
     def _log_likelihood(self, predicted_pose, pose, v, w, measured):
         cfg = self.config
-        logw = np.log(np.maximum(self.weights, 1e-300))
+        logw = np.zeros(len(v))
         if measured is not None:
             logw = logw - 0.5 * (((measured[0] - v) / cfg.sigma_v) ** 2 + ((measured[1] - w) / cfg.sigma_w) ** 2)
         if cfg.pose_likelihood:
@@ -310,6 +388,7 @@ class ParticleFilter:
             idx = systematic_indices(self.weights, self.rng, stratified=cfg.resampler == "stratified")
         self.z = self.z[idx]
         self.bias = self.bias[idx]
+        self.delay_share = self.delay_share[idx]
         self.weights = np.full(n, 1.0 / n)
         self.stats["resampled"] += 1
         if cfg.roughening > 0:

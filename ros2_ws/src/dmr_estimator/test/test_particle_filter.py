@@ -154,3 +154,47 @@ def test_config_validation():
     ]:
         with pytest.raises(ValueError, match=key):
             PFConfig(**bad)
+
+
+# The levers for a robot unlike its model (off by default; `./dmr bench estimator --accuracy`
+# prints what each does on the shipped trials).
+def _filtered(trial, plant, **params):
+    from dmr_bringup.closed_loop import simulate as sim
+
+    return sim(load_scenario(trial).with_(plant=plant, estimator_params=params, duration=40.0)).metrics
+
+
+def test_inferring_the_actuation_delay_recovers_the_yaw_rate():
+    delayed = {"actuation_delay": 0.05}
+    off, on = _filtered("trial1_sinusoid", delayed), _filtered("trial1_sinusoid", delayed, delay_walk=0.02)
+    ratio = {m: r["estimation_rmse"]["w"] / r["measurement_rmse"]["w"] for m, r in (("off", off), ("on", on))}
+    assert ratio["on"] < 0.8 * ratio["off"] and ratio["on"] < 0.5, ratio
+
+
+def test_covariance_matching_widens_an_overconfident_filter_and_leaves_a_right_one():
+    disturbed = {"tau_d": 0.002, "motor_gain_spread": 0.1}
+    off, on = _filtered("trial2_lane_change", disturbed), _filtered("trial2_lane_change", disturbed, adapt_rate=0.05)
+    assert off["estimate_consistency"]["coverage_95"] < 0.7 < on["estimate_consistency"]["coverage_95"], (off, on)
+    right_off, right_on = _filtered("trial2_lane_change", {}), _filtered("trial2_lane_change", {}, adapt_rate=0.05)
+    assert (
+        abs(right_on["estimate_consistency"]["nees"] - right_off["estimate_consistency"]["nees"])
+        < 0.3 * right_off["estimate_consistency"]["nees"]
+    )
+
+
+def test_tempering_keeps_the_effective_sample_size():
+    pf = ParticleFilter(DMRParams(), PFConfig(min_ess=0.5), seed=0)
+    rng = np.random.default_rng(1)
+    prior = np.log(np.full(200, 1 / 200))
+    sharp = -0.5 * (rng.normal(size=200) * 20) ** 2  # a likelihood that only a few particles survive
+
+    def ess(logw):
+        w = np.exp(logw - logw.max())
+        return w.sum() ** 2 / (w * w).sum()
+
+    assert ess(sharp) < 20
+    tempered = pf._tempered(sharp, prior)
+    assert 99 <= ess(tempered) <= 101  # the largest beta that keeps ESS at 0.5 I: not more tempering than that
+    assert np.all(np.argsort(tempered) == np.argsort(sharp))  # the order of the particles is kept
+    mild = -0.5 * rng.normal(size=200) ** 2 * 0.01
+    assert np.array_equal(pf._tempered(mild, prior), mild)  # nothing to temper
