@@ -1,0 +1,135 @@
+"""The leader's firmware (firmware/dmr_leader), built with avr-gcc and run in simavr at 16 MHz,
+against the real xbee_bridge node over the harness's pseudo-terminal. Skipped, saying what to
+install, where the AVR toolchain or simavr is missing (./dmr installs them when run as root)."""
+
+import json
+import os
+import shutil
+import signal
+import struct
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from sensor_msgs.msg import JointState
+
+from dmr_xbee_bridge import protocol as P
+
+REPO = Path(__file__).resolve().parents[1]
+NEEDS = "apt install gcc-avr avr-libc simavr libsimavr-dev libelf-dev"
+SUPPLY = 6.0
+PWM_STEP = SUPPLY / 255
+GAIN = 0.016  # N m/V, the bridge's motor_gain: with back-EMF compensation off, V = tau / a
+
+
+@pytest.fixture(scope="module")
+def build(tmp_path_factory):
+    headers = ("/usr/include/simavr/sim_avr.h", "/usr/include/libelf.h")
+    if not (shutil.which("avr-g++") and shutil.which("cc") and all(Path(h).exists() for h in headers)):
+        pytest.skip(f"the firmware tests need the AVR toolchain and simavr: {NEEDS}")
+    out = tmp_path_factory.mktemp("firmware")
+    fw = subprocess.run(["make", "-C", str(REPO / "firmware/dmr_leader"), f"OUT={out}"], capture_output=True, text=True)
+    assert fw.returncode == 0, fw.stdout + fw.stderr
+    sim = subprocess.run(["make", "-C", str(REPO / "firmware/sim"), f"OUT={out}"], capture_output=True, text=True)
+    assert sim.returncode == 0, sim.stdout + sim.stderr
+    print(fw.stdout)  # avr-size: flash and RAM use
+    return out
+
+
+class Motors:
+    """The harness as a process; its JSON lines of applied voltages collected by a thread."""
+
+    def __init__(self, build):
+        self.proc = subprocess.Popen([str(build / "dmr_avr_harness"), str(build / "dmr_leader.elf"), str(SUPPLY)],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+        self.path, self.events = None, []
+        for line in self.proc.stdout:
+            if line.startswith("pty "):
+                self.path = line.split()[1]
+                break
+        assert self.path, "the harness did not open its pty"
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            if line.startswith("{"):
+                self.events.append((time.monotonic(), json.loads(line)))
+
+    def now(self):
+        return (self.events[-1][1]["right"], self.events[-1][1]["left"]) if self.events else (0.0, 0.0)
+
+    def stop(self):
+        self.proc.terminate()
+        self.proc.wait(timeout=10)
+
+
+def wait_until(predicate, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_the_bridge_drives_the_firmware(build, spawn, ros):
+    motors = Motors(build)
+    bridge = spawn("dmr_xbee_bridge.bridge_node", "--ros-args", "-p", f"port:={motors.path}", "-p", "back_emf_compensation:=false")
+    pub = ros.create_publisher(JointState, "/dmr/wheel_torque_cmd", 10)
+    stop = threading.Event()
+    torque = [(2.0 * GAIN, -1.0 * GAIN)]
+
+    def stream():
+        while not stop.is_set():
+            pub.publish(JointState(name=["right_wheel", "left_wheel"], effort=list(torque[0])))
+            time.sleep(0.1)
+
+    thread = threading.Thread(target=stream, daemon=True)
+    thread.start()
+    try:
+        # commands reach the motors with their sign and size, within one PWM step
+        assert wait_until(lambda: abs(motors.now()[0] - 2.0) <= PWM_STEP and abs(motors.now()[1] + 1.0) <= PWM_STEP, 30), (
+            motors.now(),
+            bridge.output()[-2000:],
+        )
+        # garbage between frames, a frame with a bad checksum (asking for 4 V), an unknown payload
+        # version and an out-of-range voltage (each with a good checksum) apply nothing
+        before = len(motors.events)
+        with open(motors.path, "wb", buffering=0) as line:
+            bad = bytearray(
+                P.build_frame(P.transmit_request(P.DEFAULT_LEADER_ADDRESS, P.Command(9, True, 4.0, 4.0).encode()), escaped=True)
+            )
+            bad[-1] ^= 0xFF
+            unknown_version = struct.pack("<BBBhh", 2, 10, 1, 4000, 4000)
+            out_of_range = struct.pack("<BBBhh", 1, 11, 1, 6000, 6000)
+            valid_but_wrong = [
+                P.build_frame(P.transmit_request(P.DEFAULT_LEADER_ADDRESS, rf), escaped=True) for rf in (unknown_version, out_of_range)
+            ]
+            line.write(b"\x00\x13garbage\x7d" + bytes(bad) + b"".join(valid_but_wrong))
+        time.sleep(0.5)
+        assert all(abs(e["right"] - 2.0) <= PWM_STEP for _, e in motors.events[before:]), motors.events[before:]
+        assert abs(motors.now()[0] - 2.0) <= PWM_STEP
+        # motors-enabled flag off (the bridge sends it for a zero torque) means 0 V
+        torque[0] = (0.0, 0.0)
+        assert wait_until(lambda: motors.now() == (0.0, 0.0), 2.0), motors.now()
+        torque[0] = (2.0 * GAIN, -1.0 * GAIN)
+        assert wait_until(lambda: abs(motors.now()[0] - 2.0) <= PWM_STEP, 2.0)
+        # the bridge frozen: the firmware's watchdog stops the motors after 0.5 s of silence
+        os.kill(bridge.popen.pid, signal.SIGSTOP)
+        frozen = time.monotonic()
+        assert wait_until(lambda: motors.now() == (0.0, 0.0), 2.0), motors.now()
+        stopped = next(t for t, e in motors.events if t >= frozen and (e["right"], e["left"]) == (0.0, 0.0))
+        assert 0.4 <= stopped - frozen <= 0.8, stopped - frozen
+        os.kill(bridge.popen.pid, signal.SIGCONT)
+        assert wait_until(lambda: abs(motors.now()[0] - 2.0) <= PWM_STEP, 5.0), motors.now()
+        # SIGTERM of the bridge leaves the motors at 0 (its zero frames on the way out)
+        stop.set()
+        thread.join()
+        bridge.stop(signal.SIGTERM)
+        assert wait_until(lambda: motors.now() == (0.0, 0.0), 1.0), motors.now()
+    finally:
+        stop.set()
+        ros.destroy_publisher(pub)
+        motors.stop()
