@@ -8,6 +8,7 @@ import shutil
 import signal
 import struct
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -62,7 +63,11 @@ class Motors:
 
     def stop(self):
         self.proc.terminate()
-        self.proc.wait(timeout=10)
+        try:
+            self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:  # the harness must not outlive the test
+            self.proc.kill()
+            raise
 
 
 def wait_until(predicate, timeout):
@@ -133,3 +138,22 @@ def test_the_bridge_drives_the_firmware(build, spawn, ros):
         stop.set()
         ros.destroy_publisher(pub)
         motors.stop()
+
+
+def test_the_firmware_in_the_graph_tracks_like_the_library(build, tmp_path):
+    """./dmr launch sim --robot firmware: dmr_sim drives the plant with the voltages the firmware
+    applies (simavr, real time); the tracking stays within the bound the emulator's graph run is
+    held to (test_graph), the PWM quantisation (23.5 mV) being the difference in the robot."""
+    from dmr_bringup.analysis import bag_metrics
+    from dmr_bringup.closed_loop import simulate
+    from dmr_bringup.scenario import load_scenario
+
+    cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "trial2_lane_change", "--robot", "firmware", "--duration", "15",
+           "--record", str(tmp_path), "--domain-id", str(90 + os.getpid() % 9)]  # fmt: skip
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    (bag,) = tmp_path.glob("*.mcap")
+    graph = bag_metrics(bag, transient=7.5)["e_rms"]
+    library = simulate(load_scenario("trial2_lane_change").with_(duration=15.0)).metrics["e_rms"]
+    for k in ("x", "y", "theta"):
+        assert graph[k] <= 1.3 * library[k] + 0.005, (graph, library)

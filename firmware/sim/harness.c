@@ -13,6 +13,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "avr_ioport.h"
 #include "avr_timer.h"
@@ -110,6 +111,7 @@ int main(int argc, char **argv) {
       }
     }
   }
-  uart_pty_stop(&pty);
-  return state == cpu_Crashed ? 1 : 0;
+  /* no uart_pty_stop(): joining its reader thread can block; exiting closes the pty */
+  fflush(stdout);
+  _exit(state == cpu_Crashed ? 1 : 0);
 }

@@ -35,6 +35,7 @@ from std_msgs.msg import Empty
 
 from .analysis import bag_metrics
 from .bag import check_bag, read_metadata
+from .firmware_robot import build_firmware
 from .graph import BY_NAME, NODES, nodes_for, outputs, start_gate
 from .replay import load_plan, play
 from .run_config import Hardware, node_parameters
@@ -55,14 +56,16 @@ class StartChecks:
 
 
 def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: int | None, settle: float,
-        hardware: Hardware | None = None, checks: StartChecks = StartChecks()) -> int:  # fmt: skip
-    """One run in `run_dir` (its bag there unless not `record`); 0 when it ran to its end."""
+        hardware: Hardware | None = None, checks: StartChecks = StartChecks(), robot: str = "emulator") -> int:  # fmt: skip
+    """One run in `run_dir` (its bag there unless not `record`); 0 when it ran to its end. robot
+    "firmware": the leader firmware in simavr at the far end of the link instead of the emulator."""
     run_dir = run_dir.resolve()
     stamp = f"{time.strftime('%Y%m%d_%H%M%S')}_{os.getpid()}"
     bag = str(run_dir / f"dmr_{scenario.name}_{stamp}.mcap") if record else None
     work = run_dir / f".run_{stamp}"
     fast = fast and hardware is None
-    params = node_parameters(scenario, fast, str(work / "robot"), bag, hardware)  # a bad scenario stops here
+    firmware = build_firmware(work / "firmware") if robot == "firmware" and hardware is None else None
+    params = node_parameters(scenario, fast, str(work / "robot"), bag, hardware, firmware)  # a bad scenario stops here
     run_dir.mkdir(parents=True, exist_ok=True)
     supervisor = Supervisor(work, ros_environment(domain_id))
     if "recorder" in params:
@@ -256,6 +259,9 @@ def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument("--duration", type=float, help="seconds to run")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--fast", action="store_true", help="simulated time in lockstep, as fast as the graph goes")
+    parser.add_argument(
+        "--robot", choices=["emulator", "firmware"], default="emulator", help="sim: the far end of the link (firmware: simavr, real time)"
+    )
     parser.add_argument("--record", metavar="DIR", help="folder for the MCAP bag (default ./bags)")
     parser.add_argument("--no-record", action="store_true")
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the graph (isolation)")
@@ -286,6 +292,8 @@ def main(argv=None) -> int:
             return run_replay(bag, nodes, _overrides(args.set, nodes), args.rate, args.domain_id, args.settle)
         if args.scenario and args.scenario_or_bag and args.scenario != args.scenario_or_bag:
             raise ValueError(f"two scenarios given ({args.scenario_or_bag} and --scenario {args.scenario}): give one")
+        if args.robot == "firmware" and (args.fast or args.mode != "sim"):
+            raise ValueError("--robot firmware runs the AVR in wall-clock time: a real-time simulation only (not --fast)")
         if args.mode == "hardware" and not args.port:
             raise ValueError("--port DEV is required (the XBee adapter, e.g. /dev/ttyUSB0)")
         scenario = load_scenario(args.scenario or args.scenario_or_bag or DEFAULT_SCENARIO)
@@ -295,7 +303,8 @@ def main(argv=None) -> int:
         if args.mode == "hardware":
             hardware = Hardware(args.port, args.baud, args.leader_pose_topic, args.follower_pose_topic)
         checks = StartChecks(args.pose_timeout, args.converged_std, ask=not args.yes)
-        return run(scenario, args.fast, Path(args.record or "bags"), not args.no_record, args.domain_id, args.settle, hardware, checks)
-    except (OSError, ValueError) as exc:
+        record_dir = Path(args.record or "bags")
+        return run(scenario, args.fast, record_dir, not args.no_record, args.domain_id, args.settle, hardware, checks, args.robot)
+    except (OSError, ValueError, RuntimeError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2

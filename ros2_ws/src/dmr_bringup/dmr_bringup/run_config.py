@@ -35,9 +35,12 @@ def _section(prefix: str, values: dict) -> dict:
     return {f"{prefix}.{k}": to_parameter(v) for k, v in values.items()}
 
 
-def node_parameters(scenario: Scenario, fast: bool, port: str, bag: str | None, hardware: Hardware | None = None) -> dict:
+def node_parameters(
+    scenario: Scenario, fast: bool, port: str, bag: str | None, hardware: Hardware | None = None, firmware: tuple | None = None
+) -> dict:
     """{node name: {parameter: value}} for a run of `scenario`: in simulation (the bridge's serial
-    port `port` is dmr_sim's pty link) or on `hardware`; with a recorder writing `bag` unless None."""
+    port `port` is dmr_sim's pty link; `firmware` = (ELF, harness) puts the real firmware at the
+    far end instead of the emulator) or on `hardware`; with a recorder writing `bag` unless None."""
     setup = run_setup(scenario)
     lockstep = bool(fast) and hardware is None
     sim_time = {"use_sim_time": lockstep}
@@ -52,6 +55,8 @@ def node_parameters(scenario: Scenario, fast: bool, port: str, bag: str | None, 
             "control_rate_hz": scenario.rate_hz,
             "end_time": scenario.duration if lockstep else 0.0,
             "initial_pose": list(setup.initial_pose),
+            "firmware_elf": str(firmware[0]) if firmware else "",
+            "firmware_harness": str(firmware[1]) if firmware else "",
             **_model(setup.true),
             **_section("plant", setup.effects.to_dict()),
         },

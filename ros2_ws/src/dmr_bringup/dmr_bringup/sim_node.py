@@ -20,7 +20,7 @@ import math
 import time
 
 from dmr_common.conversions import seconds_to_stamp, yaw_to_quaternion
-from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
+from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, positive, status
 from dmr_common.topics import CLOCK, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
@@ -29,6 +29,8 @@ from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
 from dmr_dynamics.plant import Plant, PlantEffects
 from dmr_xbee_bridge import protocol as P
 from dmr_xbee_bridge.robot_emulator import PtyPort, RobotEmulator, SerialPort
+
+from .firmware_robot import FirmwareRobot
 
 
 class DMRSim(DMRNode):
@@ -51,6 +53,8 @@ class DMRSim(DMRNode):
         Param("substep", 0.01, "RK4 sub-step of the plant, s", positive, "> 0"),
         Param("end_time", 0.0, "lockstep: stop advancing once simulated time reaches this (0: never)", lambda v: v >= 0, ">= 0"),
         Param("frame_timeout", 2.0, "lockstep: wall seconds to wait for a command frame before giving up (0 V)", positive, "> 0"),
+        Param("firmware_elf", "", "the leader firmware's ELF to run in simavr instead of the emulator (real time only)"),
+        Param("firmware_harness", "", "the simavr harness that runs firmware_elf (firmware/sim)"),
         Param("watchdog", P.FIRMWARE_WATCHDOG, "firmware watchdog: seconds without a valid frame before the motors stop", positive, "> 0"),
     ]
 
@@ -62,11 +66,17 @@ class DMRSim(DMRNode):
         q0 = DMRModel(params).q_from_leader_pose(*cfg["initial_pose"])
         self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"])
 
-        self.port = SerialPort(cfg["port"]) if cfg["port"] else PtyPort(cfg["pty_link"])
         self.frames = 0
-        self.emulator = RobotEmulator(
-            self.port, cfg["api_mode"], int(str(cfg["robot_address"]), 0), cfg["watchdog"], on_event=self._on_frame
-        )
+        if cfg["firmware_elf"]:  # the real firmware in simavr drives the motors
+            if cfg["lockstep"]:
+                raise ParameterError("parameter 'firmware_elf': the firmware runs in wall-clock time; lockstep needs the emulator")
+            self.port = self.emulator = FirmwareRobot(cfg["firmware_elf"], cfg["firmware_harness"], cfg["pty_link"])
+        else:
+            self.port = SerialPort(cfg["port"]) if cfg["port"] else PtyPort(cfg["pty_link"])
+            self.emulator = RobotEmulator(
+                self.port, cfg["api_mode"], int(str(cfg["robot_address"]), 0), cfg["watchdog"], on_event=self._on_frame
+            )
+            self.create_timer(0.01, lambda: self.emulator.poll(0.0), clock=self.steady_clock)
         self.get_logger().info(f"robot serial port: {self.port.path}")
         print(f"dmr_sim: serial port {self.port.path}", flush=True)  # the launcher waits for this line
 
@@ -84,7 +94,6 @@ class DMRSim(DMRNode):
             self._wall_start = time.monotonic()
             self.create_timer(1.0 / cfg["physics_rate_hz"], self._realtime_step)
             self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_truth)
-        self.create_timer(0.01, lambda: self.emulator.poll(0.0), clock=self.steady_clock)
 
     def _on_frame(self, event):
         if "seq" in event:
@@ -168,7 +177,7 @@ class DMRSim(DMRNode):
             hardware_id=self.port.path,
             sim_time=f"{self.plant.t:.2f}",
             frames=self.frames,
-            watchdog_stops=self.emulator.watchdog_stops,
+            watchdog_stops=getattr(self.emulator, "watchdog_stops", "n/a"),
             hitch_angle=f"{hitch:.3f}",
             applied_voltage=str(self.emulator.applied_voltage),
         )

@@ -1,0 +1,72 @@
+"""The leader's real firmware as dmr_sim's robot: firmware/dmr_leader built with avr-gcc and run
+in the simavr harness (firmware/sim), instead of the Python emulator.
+
+`build_firmware(out)` runs both Makefiles into `out`; `FirmwareRobot` starts the harness, links
+its pty to `link` (the path the bridge opens) and keeps the motor voltages the firmware applies
+(the harness prints one JSON line per change). The AVR runs in step with the wall clock, so this
+robot is for real-time runs only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import subprocess
+import threading
+from pathlib import Path
+
+FIRMWARE = Path(__file__).resolve().parents[4] / "firmware"
+SUPPLY_V = 6.0  # firmware/dmr_leader/config.h DMR_SUPPLY_MV
+
+
+def build_firmware(out: Path, api_mode: str = "2") -> tuple[Path, Path]:
+    """(ELF, harness) built into `out`; RuntimeError with make's output when a build fails."""
+    out.mkdir(parents=True, exist_ok=True)
+    mode = {"1": "1", "2": "2", "transparent": "0"}[api_mode]
+    for folder, extra in (("dmr_leader", [f"API_MODE={mode}"]), ("sim", [])):
+        result = subprocess.run(["make", "-C", str(FIRMWARE / folder), f"OUT={out}", *extra], capture_output=True, text=True)
+        if result.returncode != 0:
+            raise RuntimeError(
+                f"building firmware/{folder} failed (needs gcc-avr avr-libc simavr libsimavr-dev libelf-dev):\n{result.stderr[-2000:]}"
+            )
+    return out / "dmr_leader.elf", out / "dmr_avr_harness"
+
+
+class FirmwareRobot:
+    def __init__(self, elf: str, harness: str, link: str):
+        self.proc = subprocess.Popen([harness, elf, str(SUPPLY_V)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        pty = None
+        for line in self.proc.stdout:
+            if line.startswith("pty "):
+                pty = line.split()[1]
+                break
+        if pty is None:
+            raise RuntimeError(f"the simavr harness did not start (exit code {self.proc.poll()})")
+        tmp = f"{link}.{os.getpid()}.tmp"
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        os.symlink(pty, tmp)
+        os.replace(tmp, link)
+        self.path = link
+        self._voltage = (0.0, 0.0)
+        self.changes = 0
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            if line.startswith("{"):
+                event = json.loads(line)
+                self._voltage = (event["right"], event["left"])
+                self.changes += 1
+
+    @property
+    def applied_voltage(self) -> tuple[float, float]:
+        return self._voltage
+
+    def close(self):
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
