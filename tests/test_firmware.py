@@ -27,23 +27,36 @@ GAIN = 0.016  # N m/V, the bridge's motor_gain: with back-EMF compensation off, 
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
+    """build(api_mode) -> folder with dmr_leader.elf and dmr_avr_harness, built once per mode."""
+    from dmr_bringup.firmware_robot import build_firmware
+
     headers = ("/usr/include/simavr/sim_avr.h", "/usr/include/libelf.h")
     if not (shutil.which("avr-g++") and shutil.which("cc") and all(Path(h).exists() for h in headers)):
         pytest.skip(f"the firmware tests need the AVR toolchain and simavr: {NEEDS}")
-    out = tmp_path_factory.mktemp("firmware")
-    fw = subprocess.run(["make", "-C", str(REPO / "firmware/dmr_leader"), f"OUT={out}"], capture_output=True, text=True)
-    assert fw.returncode == 0, fw.stdout + fw.stderr
-    sim = subprocess.run(["make", "-C", str(REPO / "firmware/sim"), f"OUT={out}"], capture_output=True, text=True)
-    assert sim.returncode == 0, sim.stdout + sim.stderr
-    print(fw.stdout)  # avr-size: flash and RAM use
-    return out
+    built = {}
+
+    def _build(api_mode="2"):
+        if api_mode not in built:
+            out = tmp_path_factory.mktemp(f"firmware_{api_mode}")
+            build_firmware(out, api_mode)
+            built[api_mode] = out
+        return built[api_mode]
+
+    return _build
+
+
+def frame(rf: bytes, api_mode: str) -> bytes:
+    """A command frame as the bridge would send it in that mode."""
+    if api_mode == "transparent":
+        return P.build_transparent(rf)
+    return P.build_frame(P.transmit_request(P.DEFAULT_LEADER_ADDRESS, rf), escaped=api_mode == "2")
 
 
 class Motors:
     """The harness as a process; its JSON lines of applied voltages collected by a thread."""
 
-    def __init__(self, build):
-        self.proc = subprocess.Popen([str(build / "dmr_avr_harness"), str(build / "dmr_leader.elf"), str(SUPPLY)],
+    def __init__(self, folder):
+        self.proc = subprocess.Popen([str(folder / "dmr_avr_harness"), str(folder / "dmr_leader.elf"), str(SUPPLY)],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
         self.path, self.events = None, []
         for line in self.proc.stdout:
@@ -79,9 +92,11 @@ def wait_until(predicate, timeout):
     return predicate()
 
 
-def test_the_bridge_drives_the_firmware(build, spawn, ros):
-    motors = Motors(build)
-    bridge = spawn("dmr_xbee_bridge.bridge_node", "--ros-args", "-p", f"port:={motors.path}", "-p", "back_emf_compensation:=false")
+@pytest.mark.parametrize("api_mode", ["2", "1", "transparent"])
+def test_the_bridge_drives_the_firmware(build, spawn, ros, api_mode):
+    motors = Motors(build(api_mode))
+    bridge = spawn("dmr_xbee_bridge.bridge_node", "--ros-args", "-p", f"port:={motors.path}", "-p", "back_emf_compensation:=false",
+                   "-p", f"api_mode:={api_mode}")  # fmt: skip
     pub = ros.create_publisher(JointState, "/dmr/wheel_torque_cmd", 10)
     stop = threading.Event()
     torque = [(2.0 * GAIN, -1.0 * GAIN)]
@@ -103,15 +118,11 @@ def test_the_bridge_drives_the_firmware(build, spawn, ros):
         # version and an out-of-range voltage (each with a good checksum) apply nothing
         before = len(motors.events)
         with open(motors.path, "wb", buffering=0) as line:
-            bad = bytearray(
-                P.build_frame(P.transmit_request(P.DEFAULT_LEADER_ADDRESS, P.Command(9, True, 4.0, 4.0).encode()), escaped=True)
-            )
+            bad = bytearray(frame(P.Command(9, True, 4.0, 4.0).encode(), api_mode))
             bad[-1] ^= 0xFF
             unknown_version = struct.pack("<BBBhh", 2, 10, 1, 4000, 4000)
             out_of_range = struct.pack("<BBBhh", 1, 11, 1, 6000, 6000)
-            valid_but_wrong = [
-                P.build_frame(P.transmit_request(P.DEFAULT_LEADER_ADDRESS, rf), escaped=True) for rf in (unknown_version, out_of_range)
-            ]
+            valid_but_wrong = [frame(rf, api_mode) for rf in (unknown_version, out_of_range)]
             line.write(b"\x00\x13garbage\x7d" + bytes(bad) + b"".join(valid_but_wrong))
         time.sleep(0.5)
         assert all(abs(e["right"] - 2.0) <= PWM_STEP for _, e in motors.events[before:]), motors.events[before:]
@@ -141,6 +152,7 @@ def test_the_bridge_drives_the_firmware(build, spawn, ros):
 
 
 def test_the_firmware_in_the_graph_tracks_like_the_library(build, tmp_path):
+    build()  # skips where the tools are missing
     """./dmr launch sim --robot firmware: dmr_sim drives the plant with the voltages the firmware
     applies (simavr, real time); the tracking stays within the bound the emulator's graph run is
     held to (test_graph), the PWM quantisation (23.5 mV) being the difference in the robot."""
