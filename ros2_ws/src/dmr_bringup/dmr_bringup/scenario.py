@@ -40,11 +40,12 @@ ESTIMATORS = ("particle_filter", "measured", "ideal")
 
 # Pose noise of each case (std): the paper adds 0.4 (read: cm, NOTES.md) on x1, y1 and 0.05 rad on
 # th1 for the measurement-noise trials; elsewhere the mocap's own ~1 mm / 0.005 rad.
+MOCAP_OWN_NOISE = (0.001, 0.005)  # m, rad: what a Vicon system adds by itself
 CASE_POSE_NOISE = {
     "nominal": (0.0, 0.0),
     "measurement_noise": (0.004, 0.05),
-    "unmodeled_dynamics": (0.001, 0.005),
-    "parametric_uncertainty": (0.001, 0.005),
+    "unmodeled_dynamics": MOCAP_OWN_NOISE,
+    "parametric_uncertainty": MOCAP_OWN_NOISE,
 }
 PAPER_VELOCITY_NOISE = (0.1, 0.3)  # m/s on v1, rad/s on w1 (Section V-A)
 # the shipped scenarios that stand for the paper's three trials

@@ -19,16 +19,16 @@ from nav_msgs.msg import Odometry
 
 from dmr_dynamics.mocap import Mocap, MocapNoise
 
-_NOISE = MocapNoise()
+from .scenario import MOCAP_OWN_NOISE, PAPER_VELOCITY_NOISE
 
 
 class ViconSim(DMRNode):
     PARAMS = [
         Param("rate_hz", 10.0, "measurements per second (at most one per ground-truth stamp)", positive, "> 0"),
-        Param("position_noise", _NOISE.position, "std of the measured x, y of each robot, m", non_negative, ">= 0"),
-        Param("heading_noise", _NOISE.heading, "std of the measured heading of each robot, rad", non_negative, ">= 0"),
-        Param("velocity_noise", _NOISE.velocity, "std of the measured v1, m/s (delta_k)", non_negative, ">= 0"),
-        Param("yaw_rate_noise", _NOISE.yaw_rate, "std of the measured w1, rad/s (delta_k)", non_negative, ">= 0"),
+        Param("position_noise", MOCAP_OWN_NOISE[0], "std of the measured x, y of each robot, m", non_negative, ">= 0"),
+        Param("heading_noise", MOCAP_OWN_NOISE[1], "std of the measured heading of each robot, rad", non_negative, ">= 0"),
+        Param("velocity_noise", PAPER_VELOCITY_NOISE[0], "std of the measured v1, m/s (delta_k)", non_negative, ">= 0"),
+        Param("yaw_rate_noise", PAPER_VELOCITY_NOISE[1], "std of the measured w1, rad/s (delta_k)", non_negative, ">= 0"),
         Param("publish_twist", True, "publish /vrpn_mocap/leader/twist (without it the estimator differentiates poses)"),
         Param("seed", 0, "random seed of the noise"),
     ]
