@@ -41,7 +41,9 @@ def kill_mid_run(tmp_path, domain_offset, module, after):
         out.append(line)
         if line.startswith("dmr: started"):
             break
+    assert out and out[-1].startswith("dmr: started"), "".join(out)[-3000:]
     time.sleep(after)
+    assert proc.poll() is None, "".join(out) + proc.stdout.read()[-3000:]
     os.kill(descendant(proc.pid, module), signal.SIGKILL)
     rest, _ = proc.communicate(timeout=120)
     return proc.returncode, "".join(out) + rest, sorted(Path(tmp_path).glob("*.mcap"))[0]

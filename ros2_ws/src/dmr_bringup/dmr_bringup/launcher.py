@@ -222,7 +222,8 @@ def run_replay(bag: Path, nodes: list[str], overrides: dict, rate: float, domain
         for name in nodes:
             supervisor.start(BY_NAME[name], params[name])
         time.sleep(settle)
-        play(plan, rate, clock=True, ready_wait=2.0)
+        listeners = {t.name for n in nodes for t in BY_NAME[n].subscribes} | {CLOCK.name}  # what the replayed nodes take in
+        play(plan, rate, clock=True, ready_wait=2.0, listeners=listeners)
         supervisor.check_alive(" during the replay")
         time.sleep(1.0)
     except LaunchError as exc:

@@ -81,7 +81,10 @@ class Keyboard:
             termios.tcsetattr(sys.stdin, termios.TCSADRAIN, self._old)
 
 
-def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, ready_wait=1.0):
+def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, ready_wait=1.0, listeners=(), listen_timeout=30.0):
+    """Publish the plan with its timing. `listeners`: topics that must have a matched subscriber
+    before the first message (waited for up to `listen_timeout` s, then `ready_wait` more for the
+    subscribers' side of discovery), so that nothing is published into the void."""
     import rclpy
     from rosgraph_msgs.msg import Clock
 
@@ -97,6 +100,10 @@ def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, r
     keyboard = Keyboard()
     sent = 0
     try:
+        deadline = time.monotonic() + listen_timeout
+        waiting = [publishers[t] for t in listeners if t in publishers]
+        while waiting and time.monotonic() < deadline and not all(p.get_subscription_count() >= 1 for p in waiting):
+            time.sleep(0.05)
         time.sleep(ready_wait)  # let subscribers discover the publishers before the first message
         while True:
             t_bag0 = plan[0][0]
