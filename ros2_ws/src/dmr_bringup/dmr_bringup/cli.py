@@ -57,17 +57,26 @@ def _simulate(args) -> int:
         f"seed {scenario.seed}, {scenario.duration:g} s"
     )
     print(f"  e_rms        x {e['x'] * 100:6.2f} cm  y {e['y'] * 100:6.2f} cm  theta {e['theta']:.3f} rad")
-    print(f"  e_rms steady x {es['x'] * 100:6.2f} cm  y {es['y'] * 100:6.2f} cm  theta {es['theta']:.3f} rad")
-    print(f"  e_ss (%)     x {data['e_ss']['x']:.2f}  y {data['e_ss']['y']:.2f}  theta {data['e_ss']['theta']:.2f}")
+    steady = scenario.duration > scenario.transient  # else nothing after the transient: no figures rather than NaN
+    if steady:
+        print(f"  e_rms steady x {es['x'] * 100:6.2f} cm  y {es['y'] * 100:6.2f} cm  theta {es['theta']:.3f} rad")
+        print(f"  e_ss (%)     x {data['e_ss']['x']:.2f}  y {data['e_ss']['y']:.2f}  theta {data['e_ss']['theta']:.2f}")
+    else:
+        print(f"  (no steady-state figures: the run is not longer than the transient, {scenario.transient:g} s)")
     print(
         f"  voltage std  right {data['voltage_std']['right']:.2f} V  left {data['voltage_std']['left']:.2f} V;"
         f" saturated {100 * data['saturation_fraction']:.1f} % of periods"
     )
-    if "estimation_rmse" in data:
+    if "estimation_rmse" in data and steady:
         est, mea = data["estimation_rmse"], data["measurement_rmse"]
         print(
             f"  velocity RMSE estimate v {est['v']:.4f} m/s w {est['w']:.4f} rad/s; measurement v {mea['v']:.4f} m/s w {mea['w']:.4f} rad/s"
         )
+        if "estimate_consistency" in data:
+            c = data["estimate_consistency"]
+            print(
+                f"  estimate     95 % ellipse holds the truth {100 * c['coverage_95']:.1f} %; NEES {c['nees']:.2f} (2 when honest)"
+            )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(data, f, indent=2)

@@ -185,3 +185,14 @@ def test_simulate_bag_decodes_in_foxglove(tmp_path, foxglove_decode):
     bag = write_bag(run("trial1_sinusoid", duration=3.0), tmp_path / "run.mcap")
     topics = foxglove_decode(bag)
     assert {"/dmr/velocity_estimate", "/dmr/ground_truth/leader", "/dmr/reference"} <= set(topics)
+
+
+def test_simulate_shorter_than_the_transient_prints_no_nan(capsys):
+    from dmr_bringup.cli import main
+
+    assert main(["simulate", "trial1_sinusoid", "--duration", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "no steady-state figures" in out and "nan" not in out.lower() and "e_rms steady" not in out
+    assert main(["simulate", "trial1_sinusoid", "--duration", "12"]) == 0
+    out = capsys.readouterr().out
+    assert "e_rms steady" in out and "95 % ellipse" in out and "nan" not in out.lower()
