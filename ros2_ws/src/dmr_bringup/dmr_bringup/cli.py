@@ -74,9 +74,7 @@ def _simulate(args) -> int:
         )
         if "estimate_consistency" in data:
             c = data["estimate_consistency"]
-            print(
-                f"  estimate     95 % ellipse holds the truth {100 * c['coverage_95']:.1f} %; NEES {c['nees']:.2f} (2 when honest)"
-            )
+            print(f"  estimate     95 % ellipse holds the truth {100 * c['coverage_95']:.1f} %; NEES {c['nees']:.2f} (2 when honest)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(data, f, indent=2)

@@ -101,9 +101,12 @@ def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, r
     sent = 0
     try:
         deadline = time.monotonic() + listen_timeout
-        waiting = [publishers[t] for t in listeners if t in publishers]
-        while waiting and time.monotonic() < deadline and not all(p.get_subscription_count() >= 1 for p in waiting):
+        waiting = {t: publishers[t] for t in listeners if t in publishers}
+        while waiting and time.monotonic() < deadline and not all(p.get_subscription_count() >= 1 for p in waiting.values()):
             time.sleep(0.05)
+        unheard = sorted(remaps.get(t, t) for t, p in waiting.items() if p.get_subscription_count() < 1)
+        if unheard:
+            print(f"dmr replay: nobody subscribes to {', '.join(unheard)}: played anyway", file=sys.stderr, flush=True)
         time.sleep(ready_wait)  # let subscribers discover the publishers before the first message
         while True:
             t_bag0 = plan[0][0]
@@ -158,7 +161,7 @@ def add_arguments(parser):
     parser.add_argument("--loop", action="store_true")
     parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish FROM under the name TO")
     parser.add_argument("--domain-id", type=int)
-    parser.add_argument("--delay", type=float, default=1.0, help="seconds to wait for subscribers before playing")
+    parser.add_argument("--delay", type=float, default=3.0, help="at most this many seconds to wait for every topic to have a subscriber")
 
 
 def main(argv=None) -> int:
@@ -180,7 +183,9 @@ def main(argv=None) -> int:
     if not plan:
         print("dmr replay: nothing to play in that window of the bag", file=sys.stderr)
         return 2
-    sent = play(plan, args.rate, args.clock, args.loop, remaps, ready_wait=max(args.delay, 0.0))
+    # start as soon as every replayed topic has a subscriber, waiting at most --delay for that
+    topics = {topic for _, topic, _, _ in plan}
+    sent = play(plan, args.rate, args.clock, args.loop, remaps, ready_wait=0.2, listeners=topics, listen_timeout=max(args.delay, 0.0))
     print(f"dmr replay: {sent} messages")
     return 0
 

@@ -38,7 +38,7 @@ def replay(bag, *args):
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def collect(ros, proc, topic="/vrpn_mocap/leader/pose", msg_type=PoseStamped, timeout=30):
+def collect(ros, proc, topic="/vrpn_mocap/leader/pose", msg_type=PoseStamped, timeout=30, stderr=None):
     arrivals = []
     sub = ros.create_subscription(msg_type, topic, lambda m: arrivals.append((time.monotonic(), m)), 50)
     deadline = time.monotonic() + timeout
@@ -49,6 +49,8 @@ def collect(ros, proc, topic="/vrpn_mocap/leader/pose", msg_type=PoseStamped, ti
     ros.destroy_subscription(sub)
     out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
+    if stderr is not None:
+        stderr.append(err)
     return arrivals
 
 
@@ -111,3 +113,11 @@ def test_clear_errors(tmp_path):
         w.finish()
     result = subprocess.run([sys.executable, "-m", "dmr_bringup.cli", "replay", str(other)], capture_output=True, text=True)
     assert result.returncode == 2 and "not 'ros2'" in result.stderr
+
+
+def test_says_which_topics_nobody_listened_to(tmp_path, ros):
+    bag = make_bag(tmp_path / "b.mcap")
+    err = []
+    arrivals = collect(ros, replay(bag), stderr=err)  # the test listens to the pose only
+    assert [m.pose.position.x for _, m in arrivals] == list(range(len(STAMPS)))
+    assert "nobody subscribes to /dmr/wheel_voltage_cmd" in err[0] and "/vrpn_mocap/leader/pose" not in err[0], err
