@@ -25,7 +25,8 @@ class Spawned:
         self.popen = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT, env=env)
 
     def output(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         with open(self.log_path) as f:
             return f.read()
 

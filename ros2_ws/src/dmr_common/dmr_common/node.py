@@ -177,6 +177,10 @@ class DMRNode(Node):
             code = 2
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        except Exception:
+            if rclpy.ok():
+                raise
+            # a callback cut short by the shutdown (SIGTERM in the middle of a publish): the stop wins
         finally:
             if node is not None:
                 node.on_shutdown()

@@ -7,7 +7,10 @@ estimate, the bridge's torque command). Each other input is wanted at the trigge
 exact=True (lockstep simulation): a step is released once every wanted input is in, so that a
 run does not depend on the order messages arrive in. What is missing is released as None once
 it can no longer come: that input has already delivered a newer stamp (topics deliver in
-order), or `patience` newer triggers are waiting. Steps are released in stamp order.
+order), or `patience` newer triggers are waiting (10 by default: in lockstep at most one is ever
+pending, and a lost message is seen by the first rule at once; a replay on a busy machine may
+queue several triggers before a slower topic's message is served, which is no loss). Steps are
+released in stamp order.
 
 exact=False (real time): a step is released at once, with each input's newest value, or None
 where that value is further than the input's timeout from the trigger's stamp.
@@ -27,7 +30,7 @@ class Step:
 
 
 class StampSync:
-    def __init__(self, trigger: str, same=(), previous=(), exact=False, timeouts=None, patience=2, keep=2.0):
+    def __init__(self, trigger: str, same=(), previous=(), exact=False, timeouts=None, patience=10, keep=2.0):
         self.trigger_name = trigger
         self.same, self.previous = tuple(same), tuple(previous)
         self.exact, self.patience, self.keep = exact, patience, keep

@@ -6,7 +6,7 @@ from dmr_common.stamp_sync import StampSync
 
 
 def lockstep():
-    return StampSync("estimate", same=("leader", "follower"), previous=("voltage",), exact=True)
+    return StampSync("estimate", same=("leader", "follower"), previous=("voltage",), exact=True, patience=2)
 
 
 def feed(sync, events):
