@@ -183,9 +183,10 @@ def main(argv=None) -> int:
     if not plan:
         print("dmr replay: nothing to play in that window of the bag", file=sys.stderr)
         return 2
-    # start as soon as every replayed topic has a subscriber, waiting at most --delay for that
+    # start once every replayed topic has a subscriber (waiting at most --delay for that), then 1 s
+    # more: the discovery traffic of a new participant otherwise stalls the first seconds of play
     topics = {topic for _, topic, _, _ in plan}
-    sent = play(plan, args.rate, args.clock, args.loop, remaps, ready_wait=0.2, listeners=topics, listen_timeout=max(args.delay, 0.0))
+    sent = play(plan, args.rate, args.clock, args.loop, remaps, ready_wait=1.0, listeners=topics, listen_timeout=max(args.delay, 0.0))
     print(f"dmr replay: {sent} messages")
     return 0
 
