@@ -2,7 +2,6 @@
 against the real xbee_bridge node over the harness's pseudo-terminal. Skipped, saying what to
 install, where the AVR toolchain or simavr is missing (./dmr installs them when run as root)."""
 
-import json
 import os
 import shutil
 import signal
@@ -16,12 +15,12 @@ from pathlib import Path
 import pytest
 from sensor_msgs.msg import JointState
 
+from dmr_bringup.firmware_robot import SUPPLY_V
 from dmr_xbee_bridge import protocol as P
 
 REPO = Path(__file__).resolve().parents[1]
 NEEDS = "apt install gcc-avr avr-libc simavr libsimavr-dev libelf-dev"
-SUPPLY = 6.0
-PWM_STEP = SUPPLY / 255
+PWM_STEP = SUPPLY_V / 255
 GAIN = 0.016  # N m/V, the bridge's motor_gain: with back-EMF compensation off, V = tau / a
 
 
@@ -52,35 +51,11 @@ def frame(rf: bytes, api_mode: str) -> bytes:
     return P.build_frame(P.transmit_request(P.DEFAULT_LEADER_ADDRESS, rf), escaped=api_mode == "2")
 
 
-class Motors:
-    """The harness as a process; its JSON lines of applied voltages collected by a thread."""
+def motors(folder, tmp_path):
+    """The firmware running in the harness (dmr_sim's own FirmwareRobot), its pty at tmp_path/robot."""
+    from dmr_bringup.firmware_robot import FirmwareRobot
 
-    def __init__(self, folder):
-        self.proc = subprocess.Popen([str(folder / "dmr_avr_harness"), str(folder / "dmr_leader.elf"), str(SUPPLY)],
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
-        self.path, self.events = None, []
-        for line in self.proc.stdout:
-            if line.startswith("pty "):
-                self.path = line.split()[1]
-                break
-        assert self.path, "the harness did not open its pty"
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            if line.startswith("{"):
-                self.events.append((time.monotonic(), json.loads(line)))
-
-    def now(self):
-        return (self.events[-1][1]["right"], self.events[-1][1]["left"]) if self.events else (0.0, 0.0)
-
-    def stop(self):
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:  # the harness must not outlive the test
-            self.proc.kill()
-            raise
+    return FirmwareRobot(str(folder / "dmr_leader.elf"), str(folder / "dmr_avr_harness"), str(tmp_path / "robot"))
 
 
 def wait_until(predicate, timeout):
@@ -93,9 +68,9 @@ def wait_until(predicate, timeout):
 
 
 @pytest.mark.parametrize("api_mode", ["2", "1", "transparent"])
-def test_the_bridge_drives_the_firmware(build, spawn, ros, api_mode):
-    motors = Motors(build(api_mode))
-    bridge = spawn("dmr_xbee_bridge.bridge_node", "--ros-args", "-p", f"port:={motors.path}", "-p", "back_emf_compensation:=false",
+def test_the_bridge_drives_the_firmware(build, spawn, ros, api_mode, tmp_path):
+    robot = motors(build(api_mode), tmp_path)
+    bridge = spawn("dmr_xbee_bridge.bridge_node", "--ros-args", "-p", f"port:={robot.path}", "-p", "back_emf_compensation:=false",
                    "-p", f"api_mode:={api_mode}")  # fmt: skip
     pub = ros.create_publisher(JointState, "/dmr/wheel_torque_cmd", 10)
     stop = threading.Event()
@@ -110,14 +85,16 @@ def test_the_bridge_drives_the_firmware(build, spawn, ros, api_mode):
     thread.start()
     try:
         # commands reach the motors with their sign and size, within one PWM step
-        assert wait_until(lambda: abs(motors.now()[0] - 2.0) <= PWM_STEP and abs(motors.now()[1] + 1.0) <= PWM_STEP, 30), (
-            motors.now(),
+        assert wait_until(
+            lambda: abs(robot.applied_voltage[0] - 2.0) <= PWM_STEP and abs(robot.applied_voltage[1] + 1.0) <= PWM_STEP, 30
+        ), (
+            robot.applied_voltage,
             bridge.output()[-2000:],
         )
         # garbage between frames, a frame with a bad checksum (asking for 4 V), an unknown payload
         # version and an out-of-range voltage (each with a good checksum) apply nothing
-        before = len(motors.events)
-        with open(motors.path, "wb", buffering=0) as line:
+        before = len(robot.events)
+        with open(robot.path, "wb", buffering=0) as line:
             bad = bytearray(frame(P.Command(9, True, 4.0, 4.0).encode(), api_mode))
             bad[-1] ^= 0xFF
             unknown_version = struct.pack("<BBBhh", 2, 10, 1, 4000, 4000)
@@ -125,30 +102,30 @@ def test_the_bridge_drives_the_firmware(build, spawn, ros, api_mode):
             valid_but_wrong = [frame(rf, api_mode) for rf in (unknown_version, out_of_range)]
             line.write(b"\x00\x13garbage\x7d" + bytes(bad) + b"".join(valid_but_wrong))
         time.sleep(0.5)
-        assert all(abs(e["right"] - 2.0) <= PWM_STEP for _, e in motors.events[before:]), motors.events[before:]
-        assert abs(motors.now()[0] - 2.0) <= PWM_STEP
+        assert all(abs(right - 2.0) <= PWM_STEP for _, right, _ in robot.events[before:]), robot.events[before:]
+        assert abs(robot.applied_voltage[0] - 2.0) <= PWM_STEP
         # motors-enabled flag off (the bridge sends it for a zero torque) means 0 V
         torque[0] = (0.0, 0.0)
-        assert wait_until(lambda: motors.now() == (0.0, 0.0), 2.0), motors.now()
+        assert wait_until(lambda: robot.applied_voltage == (0.0, 0.0), 2.0), robot.applied_voltage
         torque[0] = (2.0 * GAIN, -1.0 * GAIN)
-        assert wait_until(lambda: abs(motors.now()[0] - 2.0) <= PWM_STEP, 2.0)
+        assert wait_until(lambda: abs(robot.applied_voltage[0] - 2.0) <= PWM_STEP, 2.0)
         # the bridge frozen: the firmware's watchdog stops the motors after 0.5 s of silence
         os.kill(bridge.popen.pid, signal.SIGSTOP)
         frozen = time.monotonic()
-        assert wait_until(lambda: motors.now() == (0.0, 0.0), 2.0), motors.now()
-        stopped = next(t for t, e in motors.events if t >= frozen and (e["right"], e["left"]) == (0.0, 0.0))
+        assert wait_until(lambda: robot.applied_voltage == (0.0, 0.0), 2.0), robot.applied_voltage
+        stopped = next(t for t, *volts in robot.events if t >= frozen and tuple(volts) == (0.0, 0.0))
         assert 0.4 <= stopped - frozen <= 0.8, stopped - frozen
         os.kill(bridge.popen.pid, signal.SIGCONT)
-        assert wait_until(lambda: abs(motors.now()[0] - 2.0) <= PWM_STEP, 5.0), motors.now()
+        assert wait_until(lambda: abs(robot.applied_voltage[0] - 2.0) <= PWM_STEP, 5.0), robot.applied_voltage
         # SIGTERM of the bridge leaves the motors at 0 (its zero frames on the way out)
         stop.set()
         thread.join()
         bridge.stop(signal.SIGTERM)
-        assert wait_until(lambda: motors.now() == (0.0, 0.0), 1.0), motors.now()
+        assert wait_until(lambda: robot.applied_voltage == (0.0, 0.0), 1.0), robot.applied_voltage
     finally:
         stop.set()
         ros.destroy_publisher(pub)
-        motors.stop()
+        assert robot.close(), "the harness did not stop on SIGTERM"
 
 
 def test_the_firmware_in_the_graph_tracks_like_the_library(build, tmp_path):

@@ -9,12 +9,13 @@ robot is for real-time runs only.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import subprocess
 import threading
+import time
 from pathlib import Path
+
+from dmr_xbee_bridge.robot_emulator import link_to
 
 FIRMWARE = Path(__file__).resolve().parents[4] / "firmware"
 SUPPLY_V = 6.0  # firmware/dmr_leader/config.h DMR_SUPPLY_MV
@@ -43,30 +44,27 @@ class FirmwareRobot:
                 break
         if pty is None:
             raise RuntimeError(f"the simavr harness did not start (exit code {self.proc.poll()})")
-        tmp = f"{link}.{os.getpid()}.tmp"
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        os.symlink(pty, tmp)
-        os.replace(tmp, link)
+        link_to(pty, link)
         self.path = link
-        self._voltage = (0.0, 0.0)
-        self.changes = 0
+        self.events = []  # (time.monotonic(), V_R, V_L) at each change of the motor outputs
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self):
         for line in self.proc.stdout:
             if line.startswith("{"):
                 event = json.loads(line)
-                self._voltage = (event["right"], event["left"])
-                self.changes += 1
+                self.events.append((time.monotonic(), event["right"], event["left"]))
 
     @property
     def applied_voltage(self) -> tuple[float, float]:
-        return self._voltage
+        return self.events[-1][1:] if self.events else (0.0, 0.0)
 
-    def close(self):
+    def close(self) -> bool:
+        """Stop the harness; False when it had to be killed (it did not stop on SIGTERM)."""
         self.proc.terminate()
         try:
             self.proc.wait(timeout=5)
+            return True
         except subprocess.TimeoutExpired:
             self.proc.kill()
+            return False

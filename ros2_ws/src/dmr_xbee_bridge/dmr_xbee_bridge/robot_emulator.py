@@ -30,6 +30,16 @@ import tty
 from . import protocol as P
 
 
+def link_to(target: str, link: str):
+    """Point the symlink `link` at `target`, atomically: the bridge never sees a missing link
+    during a restart."""
+    tmp = f"{link}.{os.getpid()}.tmp"
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(tmp)
+    os.symlink(target, tmp)
+    os.replace(tmp, link)
+
+
 class PtyPort:
     """A pseudo-terminal: the emulator holds the master; the slave path is for the bridge."""
 
@@ -40,11 +50,7 @@ class PtyPort:
         self.slave_path = os.ttyname(self._slave)
         self.link = link
         if link:
-            tmp = f"{link}.{os.getpid()}.tmp"
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            os.symlink(self.slave_path, tmp)
-            os.replace(tmp, link)  # atomic: the bridge never sees a missing link during a restart
+            link_to(self.slave_path, link)
         self.path = link or self.slave_path
 
     def fileno(self) -> int:
