@@ -303,7 +303,9 @@ def test_replay_into_a_fresh_estimator_reproduces_the_estimates(fast_runs, foxgl
     old, again = estimates(bag), estimates(new)
     common = set(old) & set(again)
     assert len(old) > 150 and len(common) >= len(old) - 1  # every period again (the last may be cut off)
-    assert all(again[k] == old[k] for k in common)  # bit for bit, same seed, same inputs
+    differ = sorted(k for k in common if again[k] != old[k])
+    # bit for bit, same seed, same inputs; on failure: where it starts, and what the replay said
+    assert not differ, (len(differ), differ[:3], result.stdout[-1500:], result.stderr[-1500:])
     assert {t for t, *_ in read_messages(new)} == {"/dmr/velocity_estimate"}
     assert set(foxglove_decode(new)) == {"/dmr/velocity_estimate"}
     assert not list(bag.parent.glob(".replay_*"))
