@@ -7,10 +7,13 @@
 2. the velocity source gives (v1, w1): `ideal` (truth), `measured` (the noisy measurement), or
    `particle_filter` (Algorithm 1 on the nominal model, fed the voltages applied over the last
    period);
-3. the controller computes wheel torques from the measured poses, that velocity and the
-   reference sample, with the nominal model;
+3. the controller computes wheel torques from the poses (with the particle filter: those its
+   innovation gate accepted, or its prediction, as /dmr/tracked_poses carries them in the graph;
+   none while it is not tracking: zero torque), that velocity and the reference sample, with
+   the nominal model; after a stop the torque ramps back in (base.ResumeRamp);
 4. the torques become voltages by the inverse motor model (back-EMF from the same velocity),
-   clamped to +-5 V, and are held for T while the true plant integrates (zero-order hold).
+   clamped to +-5 V (a zero torque is the stop: 0 V, as the bridge does), and are held for T
+   while the true plant integrates (zero-order hold).
 
 Metrics (tracking errors are of the *true* leader pose against the reference):
 
@@ -32,13 +35,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dmr_controller.base import Observation
-from dmr_dynamics.mocap import Mocap
+from dmr_controller.base import Observation, ResumeRamp
+from dmr_dynamics.mocap import MOCAP_FAULTS, Mocap
 from dmr_dynamics.model import DMRParams
-from dmr_dynamics.plant import Plant
+from dmr_dynamics.plant import PLANT_FAULTS, Plant
 from dmr_estimator.particle_filter import ParticleFilter
 
-from .scenario import RunSetup, Scenario, run_setup
+from .scenario import GRAPH_ONLY_FAULTS, RunSetup, Scenario, run_setup
+
+UNSEEN = (math.nan,) * 3  # a body the mocap did not report this period
 
 PLANT_SUBSTEP = 0.01  # s; RK4: within 1e-5 m of a 1 ms sub-step over a scenario, Coulomb friction included (test)
 
@@ -95,7 +100,11 @@ class MeasuredVelocity:
     covariance = None
 
     def update(self, t, obs, measured, applied_voltage):
-        return measured
+        return measured or (math.nan, math.nan)
+
+    def tracked(self, obs):
+        """The measured poses as they are, when they are there (no filter, no gate)."""
+        return obs if all(math.isfinite(x) for x in (*obs.leader, *obs.follower)) else None
 
 
 class FilteredVelocity:
@@ -107,9 +116,14 @@ class FilteredVelocity:
 
     def update(self, t, obs, measured, applied_voltage):
         pose = (*obs.leader, obs.follower[2])
-        estimate = self.filter.update(t, pose, applied_voltage, measured)
-        self.covariance = estimate.covariance
-        return estimate.v, estimate.w
+        self.estimate = self.filter.update(t, pose, applied_voltage, measured)
+        self.covariance = self.estimate.covariance
+        return self.estimate.v, self.estimate.w
+
+    def tracked(self, obs):
+        """The poses the controller acts on (None: not tracking)."""
+        poses = self.filter.tracked_poses(self.estimate, obs.leader, obs.follower)
+        return None if poses is None else Observation(*poses)
 
 
 def make_velocity_source(setup: RunSetup):
@@ -119,13 +133,17 @@ def make_velocity_source(setup: RunSetup):
 
 
 def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimResult:
+    graph_only = sorted({f["type"] for f in scenario.faults if f["type"] in GRAPH_ONLY_FAULTS})
+    if graph_only:
+        raise ValueError(f"fault(s) {', '.join(graph_only)} happen between processes: run the graph (./dmr launch sim --fast)")
     setup = run_setup(scenario)
     traj = setup.trajectory
     controller = setup.controller()
     motor = setup.motor
-    plant = Plant(setup.true, setup.effects, q0=setup.q0, z0=(0.0, 0.0), substep=plant_substep)
-    mocap = Mocap(scenario.noise, setup.mocap_seed)
+    plant = Plant(setup.true, setup.effects, q0=setup.q0, z0=(0.0, 0.0), substep=plant_substep, faults=scenario.faults_of(PLANT_FAULTS))
+    mocap = Mocap(scenario.noise, setup.mocap_seed, scenario.faults_of(MOCAP_FAULTS))
     source = make_velocity_source(setup)
+    ramp = ResumeRamp()
     T = 1.0 / scenario.rate_hz
     n = int(round(scenario.duration * scenario.rate_hz))
     rec = {k: np.zeros(n) for k in SERIES}
@@ -135,12 +153,14 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
         q, z = plant.q, plant.z
         x1, y1, th1 = plant.model.leader_pose(q)
         v1, w1 = plant.model.leader_velocity(q, z)
-        leader, follower, measured = mocap.measure((x1, y1, th1), (q[0], q[1], q[2]), (v1, w1))
-        obs = Observation(leader=leader, follower=follower)
+        leader, follower, measured = mocap.measure((x1, y1, th1), (q[0], q[1], q[2]), (v1, w1), t)
+        obs = Observation(leader=leader or UNSEEN, follower=follower or UNSEEN)
         velocity = (v1, w1) if scenario.estimator == "ideal" else source.update(t, obs, measured, voltage)
         ref = traj.sample(t)
-        tau, _ = controller.step(obs, velocity, ref, T)
-        vr, vl, _ = motor.voltages(tau[0], tau[1], velocity[0], velocity[1])
+        tracked = source.tracked(obs)
+        tau = controller.step(tracked, velocity, ref, T)[0] if tracked is not None else (0.0, 0.0)
+        tau = ramp(t, tau, active=tracked is not None)
+        vr, vl, _ = motor.voltages(tau[0], tau[1], velocity[0], velocity[1]) if tuple(tau) != (0.0, 0.0) else (0.0, 0.0, False)
         voltage = (vr, vl)
         cov = source.covariance if source.covariance is not None else np.zeros((2, 2))
         row = (
@@ -157,7 +177,7 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
             ref.y,
             ref.th1,
             ref.th2,
-            *measured,
+            *(measured or (math.nan, math.nan)),
             *velocity,
             cov[0, 0],
             cov[0, 1],
@@ -194,6 +214,8 @@ def consistency(rec: dict, mask) -> dict:
 
 
 def _rms(a) -> float:
+    """RMS over the periods that have a value (a fault may leave a measurement out)."""
+    a = np.asarray(a)[np.isfinite(a)]
     return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
 
 

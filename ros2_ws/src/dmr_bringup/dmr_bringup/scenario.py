@@ -16,7 +16,17 @@ transient: 10.0                # s excluded from the steady-state metrics
 noise: {position: 0.001, heading: 0.005, velocity: 0.1, yaw_rate: 0.3}
 initial_offset: {x: -0.05, y: 0.05, theta: 0.1}
 plant: {m1: 0.8, coulomb_friction: 0.004, actuation_delay: 0.05}   # the true robot, over the case
+faults:                        # what goes wrong, when (s), where it happens (dmr_dynamics.faults)
+  - {type: outlier, at: 20.0, body: leader, offset: 0.3, flip_heading: true}   # mocap: a marker swap
+  - {type: occlusion, at: 30.0, duration: 0.5, body: follower}
+  - {type: packet_loss, at: 40.0, duration: 5.0, probability: 0.3}          # radio link (graph only)
+  - {type: kill, at: 50.0, node: estimator}                                  # process (graph only)
 ```
+
+Fault types by layer: mocap (occlusion, outlier, freeze, latency, rate_drop), robot (wheel_slip,
+stall, battery_sag, push), link (packet_loss, corruption, link_latency, unplug), process (kill).
+The library loop (closed_loop.simulate) runs mocap and robot faults; link and process faults
+happen between processes, so only the graph (`./dmr launch sim`) has them.
 """
 
 from __future__ import annotations
@@ -29,11 +39,15 @@ import yaml
 
 from dmr_controller import make_controller
 from dmr_controller.trajectory import Trajectory, make_trajectory
-from dmr_dynamics.mocap import MocapNoise
+from dmr_dynamics.faults import Fault, parse_fault, parse_faults
+from dmr_dynamics.mocap import MOCAP_FAULTS, MocapNoise
 from dmr_dynamics.model import CASES, DMRModel, DMRParams, case_params, check_fields
-from dmr_dynamics.plant import PlantEffects
+from dmr_dynamics.plant import PLANT_FAULTS, PlantEffects
 from dmr_estimator.particle_filter import PFConfig
 from dmr_xbee_bridge.motor import MotorMap
+from dmr_xbee_bridge.robot_emulator import LINK_FAULTS
+
+from .graph import BY_NAME
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 ESTIMATORS = ("particle_filter", "measured", "ideal")
@@ -52,6 +66,23 @@ PAPER_VELOCITY_NOISE = (0.1, 0.3)  # m/s on v1, rad/s on w1 (Section V-A)
 PAPER_TRIALS = ("trial1_sinusoid", "trial2_lane_change", "trial3_waypoints")
 # `plant:` of a robot unlike its model, as real robots are (the tuner's and the tests' second plant)
 REALISTIC_ROBOT = {"coulomb_friction": 0.006, "motor_deadband": 0.5, "actuation_delay": 0.05, "m2": 0.8}
+
+
+@dataclass(frozen=True)
+class Kill(Fault):
+    """A node's process is killed (SIGKILL) at `at`; the launcher respawns it if it is marked so."""
+
+    node: str = ""
+    TYPE = "kill"
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._choice("node", tuple(BY_NAME))
+
+
+PROCESS_FAULTS = {"kill": Kill}
+FAULT_TYPES = {**MOCAP_FAULTS, **PLANT_FAULTS, **LINK_FAULTS, **PROCESS_FAULTS}
+GRAPH_ONLY_FAULTS = {**LINK_FAULTS, **PROCESS_FAULTS}
 
 
 @dataclass(frozen=True)
@@ -77,8 +108,13 @@ class Scenario:
     noise: MocapNoise = field(default_factory=MocapNoise)
     initial_offset: Offset = field(default_factory=Offset)
     plant: dict = field(default_factory=dict)
+    faults: tuple = ()  # fault mappings, validated and with their defaults filled in
 
     # ------------------------------------------------------------------ derived
+    def faults_of(self, types: dict) -> tuple:
+        """The scenario's faults of one layer (its `*_FAULTS` table), as Fault objects."""
+        return parse_faults(self.faults, types)
+
     def params(self) -> tuple[DMRParams, DMRParams]:
         """(true plant parameters, nominal model parameters)."""
         true, nominal = case_params(self.case)
@@ -158,6 +194,15 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
     for key in ("controller_params", "estimator_params", "plant"):
         if not isinstance(data.get(key, {}) or {}, dict):
             raise ValueError(f"scenario key '{key}' must be a mapping")
+    faults = data.get("faults") or []
+    if not isinstance(faults, list):
+        raise ValueError("scenario key 'faults' must be a list of mappings, each with a 'type'")
+    checked = []
+    for i, spec in enumerate(faults):
+        try:
+            checked.append(parse_fault(spec, FAULT_TYPES).to_dict())
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"scenario key 'faults[{i}]': {exc}") from exc
     scenario = Scenario(
         name=str(data.get("name", name)),
         trajectory=dict(data["trajectory"]),
@@ -173,6 +218,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         noise=noise,
         initial_offset=_sub(Offset, "initial_offset", data.get("initial_offset")),
         plant=dict(data.get("plant") or {}),
+        faults=tuple(checked),
     )
     try:
         scenario.params()

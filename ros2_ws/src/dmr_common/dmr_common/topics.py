@@ -41,6 +41,9 @@ FOLLOWER_POSE = Topic("/vrpn_mocap/follower/pose", "geometry_msgs/msg/PoseStampe
 LEADER_TWIST = Topic("/vrpn_mocap/leader/twist", "geometry_msgs/msg/TwistStamped")
 REFERENCE = Topic("/dmr/reference", "trajectory_msgs/msg/MultiDOFJointTrajectory")
 TRAJECTORY = Topic("/dmr/trajectory", "trajectory_msgs/msg/MultiDOFJointTrajectory", latched=True, periodic=False)
+# what the controller acts on: [leader, follower] poses as the estimator accepted (or, a body unseen
+# or gated out, predicted) them; empty while it is not tracking
+TRACKED_POSES = Topic("/dmr/tracked_poses", "geometry_msgs/msg/PoseArray")
 VELOCITY_ESTIMATE = Topic("/dmr/velocity_estimate", "geometry_msgs/msg/TwistWithCovarianceStamped")
 WHEEL_TORQUE = Topic("/dmr/wheel_torque_cmd", "sensor_msgs/msg/JointState")
 WHEEL_VOLTAGE = Topic("/dmr/wheel_voltage_cmd", "sensor_msgs/msg/JointState")
@@ -58,6 +61,7 @@ TOPICS = {
         LEADER_TWIST,
         REFERENCE,
         TRAJECTORY,
+        TRACKED_POSES,
         VELOCITY_ESTIMATE,
         WHEEL_TORQUE,
         WHEEL_VOLTAGE,

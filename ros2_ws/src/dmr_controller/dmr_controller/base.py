@@ -27,6 +27,38 @@ class Observation:
     follower: tuple
 
 
+RESUME_RAMP = 1.0  # s over which the torque is brought back in after a stop
+
+
+class ResumeRamp:
+    """The torque after a stop: while control is off (the estimator lost the robots, an input
+    was stale) the torque is zero; when it resumes, the law's torque is scaled from 0 to 1 over
+    `duration` s, so that the error that grew meanwhile does not come back as one command jump.
+    The first start is not ramped (the run starts with the robots on the reference)."""
+
+    def __init__(self, duration: float = RESUME_RAMP):
+        self.duration = duration
+        self._controlled = False  # has it ever controlled
+        self._stopped = False
+        self._resumed_at = None
+
+    def __call__(self, t: float, tau, active: bool) -> tuple:
+        if not active:
+            self._stopped = self._controlled
+            self._resumed_at = None
+            return 0.0, 0.0
+        self._controlled = True
+        if self._stopped:
+            self._stopped, self._resumed_at = False, t
+        if self._resumed_at is None:
+            return tuple(tau)
+        share = (t - self._resumed_at) / self.duration
+        if share >= 1.0:
+            self._resumed_at = None
+            return tuple(tau)
+        return tuple(share * float(x) for x in tau)
+
+
 @dataclass(frozen=True)
 class PolarState:
     """Polar tracking state of the leader about the polar origin (16)-(17) and the kinematics."""

@@ -1,9 +1,13 @@
-"""`controller`: poses + velocity estimate + reference -> /dmr/wheel_torque_cmd.
+"""`controller`: tracked poses + velocity estimate + reference -> /dmr/wheel_torque_cmd.
 
-One step per velocity estimate (the estimator runs once per control period). Stale or missing
-inputs (a pose or estimate older than `input_timeout`, no reference yet, a malformed message)
-give zero torque and an error on /diagnostics, never a guess. With `sync_stamps` (lockstep
-simulation) a step waits for the poses and reference of the estimate's own stamp.
+One step per velocity estimate (the estimator runs once per control period). The poses are the
+estimator's /dmr/tracked_poses (geometry_msgs/PoseArray [leader, follower]), not the raw mocap:
+a frame the estimator's innovation gate rejected never reaches the torque. Stale or missing
+inputs (poses or estimate older than `input_timeout`, no reference yet, a malformed message) and
+an estimator that is not tracking (empty poses) give zero torque (the bridge's stop: 0 V) and an
+error on /diagnostics, never a guess; when control resumes the torque ramps in over
+`resume_ramp` s (base.ResumeRamp). With `sync_stamps` (lockstep simulation) a step waits for the
+poses and reference of the estimate's own stamp.
 
 The torque message (sensor_msgs/JointState, `right_wheel`, `left_wheel`, effort in N m) carries
 the stamp of the measurement it answers.
@@ -16,13 +20,13 @@ import math
 from dmr_common.conversions import pose_tuple, stamp_seconds
 from dmr_common.node import ERROR, OK, DMRNode, Param, ParameterError, positive, status
 from dmr_common.stamp_sync import StampSync
-from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, REFERENCE, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEELS
+from dmr_common.topics import REFERENCE, TRACKED_POSES, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEELS
 from sensor_msgs.msg import JointState
 
 from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
 
 from . import CONTROLLERS, default_config, make_controller
-from .base import Observation
+from .base import RESUME_RAMP, Observation, ResumeRamp
 from .messages import from_point
 
 
@@ -33,8 +37,7 @@ class ControllerNode(DMRNode):
         Param("rate_hz", 10.0, "control rate (the period the laws integrate over)", positive, "> 0"),
         Param("input_timeout", 0.3, "s: older poses or estimates give zero torque", positive, "> 0"),
         Param("sync_stamps", False, "wait for poses and reference of the estimate's stamp (lockstep simulation)"),
-        Param("leader_pose_topic", LEADER_POSE.name, "leader pose topic"),
-        Param("follower_pose_topic", FOLLOWER_POSE.name, "follower pose topic"),
+        Param("resume_ramp", RESUME_RAMP, "s over which the torque ramps back in after a stop", positive, "> 0"),
     ]
 
     def __init__(self):
@@ -51,16 +54,16 @@ class ControllerNode(DMRNode):
         timeout = cfg["input_timeout"]
         self.sync = StampSync(
             "estimate",
-            ("leader", "follower", "reference"),
+            ("poses", "reference"),
             exact=cfg["sync_stamps"],
-            timeouts={"leader": timeout, "follower": timeout, "reference": timeout},
+            timeouts={"poses": timeout, "reference": timeout},
         )
+        self.ramp = ResumeRamp(cfg["resume_ramp"])
         self.steps = 0
         self.zero_reason = "no estimate yet"
         self._last_estimate = None
         self.pub = self.publisher(WHEEL_TORQUE)
-        self.subscribe(LEADER_POSE, lambda m: self._on("leader", m), cfg["leader_pose_topic"])
-        self.subscribe(FOLLOWER_POSE, lambda m: self._on("follower", m), cfg["follower_pose_topic"])
+        self.subscribe(TRACKED_POSES, lambda m: self._on("poses", m))
         self.subscribe(REFERENCE, lambda m: self._on("reference", m))
         self.subscribe(VELOCITY_ESTIMATE, lambda m: self._on("estimate", m))
 
@@ -68,12 +71,14 @@ class ControllerNode(DMRNode):
         if name == "estimate":
             self._last_estimate = self.now()
         for step in self.sync.add(name, stamp_seconds(msg.header.stamp), msg):
-            self._step(step.stamp, step.trigger, step.inputs["leader"], step.inputs["follower"], step.inputs["reference"])
+            self._step(step.stamp, step.trigger, step.inputs["poses"], step.inputs["reference"])
 
-    def _step(self, t, estimate, leader, follower, ref_msg):
+    def _step(self, t, estimate, poses, ref_msg):
         tau, reason = (0.0, 0.0), ""
-        if leader is None or follower is None:
-            reason = "no recent pose of the leader or the follower"
+        if poses is None:
+            reason = "no recent tracked poses from the estimator"
+        elif len(poses.poses) != 2:
+            reason = "the estimator is not tracking the robots (unseen too long, moved, or re-converging)"
         elif ref_msg is None:
             reason = "no reference (not started, or the planner is silent)"
         else:
@@ -82,7 +87,7 @@ class ControllerNode(DMRNode):
                 ref = from_point(ref_msg.points[0], self.law.origin) if ref_msg.points else None
                 if ref is None:
                     raise ValueError("empty reference")
-                obs = Observation(pose_tuple(leader.pose), pose_tuple(follower.pose))
+                obs = Observation(pose_tuple(poses.poses[0]), pose_tuple(poses.poses[1]))
                 values = (*obs.leader, *obs.follower, v, w)
                 if not all(math.isfinite(x) for x in values):
                     raise ValueError("non-finite pose or estimate")
@@ -92,6 +97,7 @@ class ControllerNode(DMRNode):
                     tau, reason = (0.0, 0.0), "the control law returned a non-finite torque"
             except (ValueError, JackknifeError, ZeroDivisionError) as exc:
                 tau, reason = (0.0, 0.0), f"cannot compute: {exc}"
+        tau = self.ramp(t, tau, active=not reason)
         if reason:
             self.zero_reason = reason
             self.get_logger().warn(f"zero torque: {reason}", throttle_duration_sec=2.0)

@@ -12,6 +12,14 @@ scenario can switch it on (all off by default):
 * ``motor_gain_spread``: right/left motor gains a (1 +- spread / 2), e.g. 0.1 for 10 %.
 
 Wheel torque from voltage is the DC motor model tau = a V - c omega_wheel (NOTES.md).
+
+Faults of the robot (scenario `faults:`, PLANT_FAULTS), for `duration` s from `at`:
+
+* `wheel_slip` {wheel, slip}: the wheel passes on only (1 - slip) of its motor's torque.
+* `stall` {wheel}: the motor gives no torque (a dead motor; the wheel still turns freely).
+* `battery_sag` {to}: both motor gains fall linearly to `to` times nominal over `duration`,
+  and stay there.
+* `push` {dv, dw}: an impulse at `at`: v1 and w1 jump by dv (m/s) and dw (rad/s).
 """
 
 from __future__ import annotations
@@ -22,7 +30,70 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from .faults import Fault
 from .model import COULOMB_SMOOTHING, DMRModel, DMRParams, check_fields
+
+WHEEL_CHOICES = ("right", "left", "both")
+
+
+@dataclass(frozen=True)
+class WheelSlip(Fault):
+    wheel: str = "right"
+    slip: float = 0.5
+    TYPE = "wheel_slip"
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._choice("wheel", WHEEL_CHOICES)
+        self._at_most("slip", 1.0)
+
+    def gain(self, t, wheel):
+        return 1.0 - self.slip if self.active(t) and self.wheel in ("both", ("right", "left")[wheel]) else 1.0
+
+
+@dataclass(frozen=True)
+class Stall(Fault):
+    wheel: str = "right"
+    TYPE = "stall"
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._choice("wheel", WHEEL_CHOICES)
+
+    def gain(self, t, wheel):
+        return 0.0 if self.active(t) and self.wheel in ("both", ("right", "left")[wheel]) else 1.0
+
+
+@dataclass(frozen=True)
+class BatterySag(Fault):
+    to: float = 0.6  # of the nominal motor gain
+    TYPE = "battery_sag"
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._at_most("to", 1.0)
+
+    def gain(self, t, wheel):
+        if t < self.at:
+            return 1.0
+        share = 1.0 if self.duration <= 0 else min((t - self.at) / self.duration, 1.0)
+        return 1.0 - share * (1.0 - self.to)
+
+
+@dataclass(frozen=True)
+class Push(Fault):
+    dv: float = 0.2  # m/s
+    dw: float = 0.0  # rad/s
+    TYPE = "push"
+
+    def __post_init__(self):  # dv, dw may be negative
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in (self.at, self.duration, self.dv, self.dw)):
+            raise ValueError(f"fault 'push': at, duration, dv, dw must be finite numbers, got {self!r}")
+        if self.at < 0:
+            raise ValueError(f"fault 'push': 'at' must be >= 0, got {self.at!r}")
+
+
+PLANT_FAULTS = {c.TYPE: c for c in (WheelSlip, Stall, BatterySag, Push)}
 
 
 @dataclass(frozen=True)
@@ -89,6 +160,7 @@ class Plant:
         z0=(0.0, 0.0),
         substep: float = 0.002,
         disturbance_phase=(0.0, math.pi / 2),
+        faults=(),
     ):
         if not (substep > 0 and math.isfinite(substep)):
             raise ValueError(f"substep must be a positive number of seconds, got {substep!r}")
@@ -107,6 +179,9 @@ class Plant:
         self._applied = np.zeros(2)
         self._damping = p.motor_damping + e.viscous_friction  # speed-proportional torque loss per wheel
         self._coulomb = e.coulomb_friction
+        self.faults = tuple(faults)
+        self._gain_faults = [f for f in self.faults if hasattr(f, "gain")]
+        self._pushes = sorted((f for f in self.faults if isinstance(f, Push)), key=lambda f: f.at)
 
     @property
     def applied_voltage(self) -> np.ndarray:
@@ -125,7 +200,10 @@ class Plant:
             w = wheel_speed[i]
             if e.motor_deadband:
                 V = math.copysign(max(abs(V) - e.motor_deadband, 0.0), V)
-            tau = self._gain[i] * V - p.motor_damping * w
+            gain = self._gain[i]
+            for f in self._gain_faults:
+                gain *= f.gain(t, i)
+            tau = gain * V - p.motor_damping * w
             if e.viscous_friction or e.coulomb_friction:
                 tau -= e.viscous_friction * w + e.coulomb_friction * math.tanh(w / COULOMB_SMOOTHING)
             if e.tau_d:
@@ -151,6 +229,8 @@ class Plant:
             self.command(voltage)
         n = max(1, math.ceil(dt / self.substep - 1e-9))
         h = dt / n
+        while self._pushes and self._pushes[0].at < self.t + dt - 1e-9:
+            self._push(self._pushes.pop(0))
         x = (*self.q.tolist(), *self.z.tolist())
         for _ in range(n):
             self._update_applied()
@@ -163,6 +243,11 @@ class Plant:
         self.z = np.array(x[4:])
         self._update_applied()
         return self.q, self.z
+
+    def _push(self, push: Push):
+        """An impulse: (v1, w1) jump by (dv, dw); z = [v1 cos(th1 - th2), w1] (7) follows."""
+        c = math.cos(self.q[3] - self.q[2])
+        self.z = self.z + np.array([push.dv * c, push.dw])
 
     def _rk4(self, x, drive, h):
         """RK4 over plain floats: the plant's hot loop (numpy per stage would dominate)."""

@@ -2,24 +2,40 @@
 
 Subscribes the mocap poses (/vrpn_mocap/{leader,follower}/pose), the measured twist when there
 is one (/vrpn_mocap/leader/twist) and what the bridge sent (/dmr/wheel_voltage_cmd, the voltages
-applied over the last period); publishes /dmr/velocity_estimate
-(geometry_msgs/TwistWithCovarianceStamped, frame `leader`: linear.x = v1, angular.z = w1,
-covariance of (v1, w1) in the (0, 0), (0, 5), (5, 0), (5, 5) entries).
+applied over the last period); publishes, per step, /dmr/tracked_poses (geometry_msgs/PoseArray,
+frame `world`: [leader, follower] as the filter's innovation gate accepted them, or predicted
+where a body was unseen or gated out; empty while the filter is not tracking, see
+ParticleFilter._track) and then /dmr/velocity_estimate (geometry_msgs/TwistWithCovarianceStamped,
+frame `leader`: linear.x = v1, angular.z = w1, covariance of (v1, w1) in the (0, 0), (0, 5),
+(5, 0), (5, 5) entries).
 
 A step runs per leader pose (at most `rate_hz` per second). With `sync_stamps` (lockstep
 simulation) a step waits until the follower pose and twist of the same stamp and the voltage of
-the previous step are in, so that a run does not depend on message arrival order.
+the previous step are in, so that a run does not depend on message arrival order; an occluded
+body arrives there as a NaN pose (vicon_sim), so the period still happens. In real time an
+occluded body is silent, as from a mocap driver: with no leader pose for 1.5 periods the filter
+steps on its prediction (stamped one period after the last step), and a follower pose older
+than `stale_timeout` counts as unseen.
 """
 
 from __future__ import annotations
 
 import math
 
-from dmr_common.conversions import pose_tuple, stamp_seconds, twist_covariance
+from dmr_common.conversions import pose_tuple, seconds_to_stamp, stamp_seconds, twist_covariance, yaw_to_quaternion
 from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
 from dmr_common.stamp_sync import StampSync
-from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, LEADER_TWIST, VELOCITY_ESTIMATE, WHEEL_VOLTAGE, WHEELS
-from geometry_msgs.msg import TwistWithCovarianceStamped
+from dmr_common.topics import (
+    FOLLOWER_POSE,
+    LEADER_POSE,
+    LEADER_TWIST,
+    TRACKED_POSES,
+    VELOCITY_ESTIMATE,
+    WHEEL_VOLTAGE,
+    WHEELS,
+    WORLD_FRAME,
+)
+from geometry_msgs.msg import Pose, PoseArray, TwistWithCovarianceStamped
 
 from dmr_dynamics.model import DMRParams
 
@@ -48,40 +64,77 @@ class EstimatorNode(DMRNode):
         # the voltage applied since the previous step: in real time the latest, whatever its age
         self.sync = StampSync("leader", same, ("voltage",), exact=cfg["sync_stamps"], timeouts={"follower": stale, "twist": stale})
         self._last_step = None
+        self._latest = {}  # name -> newest message (real-time prediction steps)
         self.published = 0
+        self.predicted_steps = 0
+        self.poses_pub = self.publisher(TRACKED_POSES)
         self.pub = self.publisher(VELOCITY_ESTIMATE)
         self.subscribe(LEADER_POSE, lambda m: self._on("leader", m), cfg["leader_pose_topic"])
         self.subscribe(FOLLOWER_POSE, lambda m: self._on("follower", m), cfg["follower_pose_topic"])
         if cfg["use_twist"]:
             self.subscribe(LEADER_TWIST, lambda m: self._on("twist", m), cfg["twist_topic"])
         self.subscribe(WHEEL_VOLTAGE, lambda m: self._on("voltage", m))
+        if not cfg["sync_stamps"]:  # in lockstep every period brings a pose, NaN when unseen
+            self.create_timer(0.5 / cfg["rate_hz"], self._on_silence)
 
     def _on(self, name, msg):
+        self._latest[name] = msg
         for step in self.sync.add(name, stamp_seconds(msg.header.stamp), msg):
             t = step.stamp
             if self._last_step is not None and t - self._last_step < 1.0 / self.cfg["rate_hz"] - 1e-6:
                 continue
-            follower = step.inputs["follower"]
-            if follower is None:
-                self.get_logger().warn("no follower pose for this leader pose: skipping the filter step", throttle_duration_sec=2.0)
-                continue
-            self._step(t, step.trigger, follower, step.inputs.get("twist"), _voltage(step.inputs["voltage"]))
+            self._step(t, step.trigger, step.inputs["follower"], step.inputs.get("twist"), _voltage(step.inputs["voltage"]))
+
+    def _on_silence(self):
+        """Real time: no leader pose for 1.5 periods (occluded, or the mocap is quiet): a step on
+        the prediction, one period after the last, so that a short occlusion is ridden through
+        and a long one ends in `tracking = False` at the filter's ride-through limit."""
+        period = 1.0 / self.cfg["rate_hz"]
+        if self._last_step is None or not self.filter.initialised or self.now() - self._last_step < 1.5 * period:
+            return
+        t = self._last_step + period
+        follower = self._latest.get("follower")
+        if follower is not None and abs(stamp_seconds(follower.header.stamp) - t) > self.cfg["stale_timeout"]:
+            follower = None
+        self.predicted_steps += 1
+        self._step(t, None, follower, None, _voltage(self._latest.get("voltage")))
 
     def _step(self, t, leader, follower, twist, voltage):
-        x1, y1, th1 = pose_tuple(leader.pose)
-        th2 = pose_tuple(follower.pose)[2]
+        unseen = (math.nan,) * 3
+        x1, y1, th1 = pose_tuple(leader.pose) if leader is not None else unseen
+        th2 = pose_tuple(follower.pose)[2] if follower is not None else math.nan
         measured = None if twist is None else (twist.twist.linear.x, twist.twist.angular.z)
+        if measured is not None and not all(math.isfinite(x) for x in measured):
+            measured = None  # unseen with its body (vicon_sim's NaN in lockstep)
         est = self.filter.update(t, (x1, y1, th1, th2), voltage, measured)
         self._last_step = t
         if not est.accepted:
             self.get_logger().warn(f"input rejected: {est.reason}", throttle_duration_sec=2.0)
+        elif not est.tracking:
+            self.get_logger().warn("not tracking the robots: no poses for the controller", throttle_duration_sec=2.0)
+        stamp = leader.header.stamp if leader is not None else seconds_to_stamp(t)  # the measurement's own stamp, exactly
+        self._publish_poses(stamp, est, (x1, y1, th1), follower)
         msg = TwistWithCovarianceStamped()
-        msg.header.stamp = leader.header.stamp
+        msg.header.stamp = stamp
         msg.header.frame_id = "leader"
         msg.twist.twist.linear.x, msg.twist.twist.angular.z = est.v, est.w
         msg.twist.covariance = twist_covariance(est.covariance)
         self.pub.publish(msg)
         self.published += 1
+
+    def _publish_poses(self, stamp, est, leader, follower):
+        measured_follower = pose_tuple(follower.pose) if follower is not None else (math.nan,) * 3
+        tracked = self.filter.tracked_poses(est, leader, measured_follower)
+        msg = PoseArray()
+        msg.header.stamp = stamp
+        msg.header.frame_id = WORLD_FRAME
+        for x, y, yaw in tracked or ():
+            pose = Pose()
+            pose.position.x, pose.position.y = float(x), float(y)
+            o = pose.orientation
+            o.x, o.y, o.z, o.w = yaw_to_quaternion(yaw)
+            msg.poses.append(pose)
+        self.poses_pub.publish(msg)
 
     def diagnostics(self):
         stats = self.filter.stats
@@ -92,6 +145,9 @@ class EstimatorNode(DMRNode):
             OK if self.published else WARN,
             steps=stats.get("steps", 0),
             rejected=stats.get("rejected", 0),
+            gated=stats.get("gated: leader", 0) + stats.get("gated: follower", 0),
+            tracking=bool(last and last.tracking),
+            predicted_steps=self.predicted_steps,
             resampled=stats.get("resampled", 0),
             reinitialised=sum(v for k, v in stats.items() if k.startswith("reinitialised")),
             incomplete_inputs=self.sync.incomplete,

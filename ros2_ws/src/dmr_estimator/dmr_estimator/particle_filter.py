@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -79,11 +79,31 @@ class PFConfig:
     min_ess: float = 0.0  # temper the likelihood so that the effective sample size stays >= this * I (0: off)
     adapt_rate: float = 0.0  # covariance matching: weight of each step's innovation in the process noise (0: off)
     delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
+    innovation_gate: bool = True  # reject poses inconsistent with the prediction (a marker swap, a jump)
+    gate_sigmas: float = 5.0  # the gate: this many predicted std of the pose innovation ...
+    gate_position: float = 0.05  # m ... plus this (model error over one period) ...
+    gate_heading: float = 0.3  # rad ... plus this, per heading
+    ride_through: float = 0.3  # s a body may go unseen (occluded, gated out) on the prediction alone
+    reacquire_frames: int = 3  # consecutive rejected poses that agree with each other: a new track there
+    converged_std_v: float = 0.05  # m/s: after a loss, tracking resumes once the std of v1 is below this
 
     def __post_init__(self):
         if not (isinstance(self.particles, int) and self.particles >= 2):
             raise ValueError(f"estimator.particles must be an integer >= 2, got {self.particles!r}")
-        for name in ("sigma_v", "sigma_w", "init_v", "init_w", "sigma_position", "sigma_heading", "max_gap"):
+        for name in (
+            "sigma_v",
+            "sigma_w",
+            "init_v",
+            "init_w",
+            "sigma_position",
+            "sigma_heading",
+            "max_gap",
+            "gate_sigmas",
+            "gate_position",
+            "gate_heading",
+            "ride_through",
+            "converged_std_v",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"estimator.{name} must be a positive number, got {value!r}")
@@ -97,6 +117,8 @@ class PFConfig:
             raise ValueError(f"estimator.ess_threshold must be in (0, 1], got {self.ess_threshold!r}")
         if self.resampler not in RESAMPLERS:
             raise ValueError(f"estimator.resampler must be one of {', '.join(RESAMPLERS)}, got {self.resampler!r}")
+        if not (isinstance(self.reacquire_frames, int) and self.reacquire_frames >= 2):
+            raise ValueError(f"estimator.reacquire_frames must be an integer >= 2, got {self.reacquire_frames!r}")
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise ValueError(f"estimator.substeps must be an integer >= 1, got {self.substeps!r}")
 
@@ -109,6 +131,9 @@ class Estimate:
     covariance: np.ndarray  # 2x2, of (v1, w1)
     accepted: bool  # False: this input was rejected and the estimate is the previous one
     reason: str = ""
+    pose: tuple | None = None  # tracked (x1, y1, th1, th2): as measured where it passed the gate, else predicted
+    pose_measured: tuple = (True, True)  # (leader, follower): this step's pose was measured and accepted
+    tracking: bool = True  # False: lost (unseen beyond ride_through, a jump, re-converging): do not control
 
 
 def systematic_indices(weights, rng, stratified=False):
@@ -135,6 +160,10 @@ class ParticleFilter:
         self.weights = None
         self.last = None
         self._mean = self._cov = None  # estimate of the current step, once computed
+        self._lost = False  # see _track
+        self._seen_at = None  # (leader, follower): time of each body's last accepted pose
+        self._candidate, self._candidate_count = None, 0  # consecutive gated-out poses that agree
+        self._last_measured = None  # the previous step's measured pose (a frozen tracker repeats it)
 
     # ------------------------------------------------------------------ state
     @property
@@ -168,27 +197,43 @@ class ParticleFilter:
         self._innovation_sq = np.array([cfg.sigma_v, cfg.sigma_w]) ** 2  # as if the model were right
         self._extra_q = np.zeros(2)
 
+    def tracked_poses(self, estimate: Estimate, leader, follower):
+        """(leader (x1, y1, th1), follower (x2, y2, th2)) for the controller: each body's measured
+        pose where the gate accepted it this step, else the prediction (the follower's position
+        from the hitch geometry); None when the filter is not tracking or rejected the input:
+        then nothing is to be controlled."""
+        if not (estimate.accepted and estimate.tracking) or estimate.pose is None:
+            return None
+        x1, y1, th1, th2 = estimate.pose
+        measured_leader, measured_follower = estimate.pose_measured
+        lead = tuple(leader) if measured_leader else (x1, y1, float(wrap_angle(th1)))
+        if measured_follower:
+            return lead, tuple(follower)
+        x2, y2, _, _ = self.model.q_from_leader_pose(x1, y1, th1, th2)
+        return lead, (float(x2), float(y2), float(wrap_angle(th2)))
+
     # ------------------------------------------------------------------ input checks
     def _reject(self, reason: str, t):
         self.stats["rejected"] += 1
         self.stats[f"rejected: {reason}"] += 1
         previous = self.last
         if previous is None:
-            return Estimate(
-                float(t) if np.isfinite(t) else 0.0, 0.0, 0.0, np.diag([self.config.init_v**2, self.config.init_w**2]), False, reason
-            )
-        return Estimate(previous.t, previous.v, previous.w, previous.covariance, False, reason)
+            covariance = np.diag([self.config.init_v**2, self.config.init_w**2])
+            return Estimate(float(t) if np.isfinite(t) else 0.0, 0.0, 0.0, covariance, False, reason, tracking=False)
+        return replace(previous, accepted=False, reason=reason)
 
     def update(self, t: float, pose, voltage=(0.0, 0.0), measured=None) -> Estimate:
         """One filter step at time t (s) with the mocap pose (x1, y1, th1, th2), the wheel voltages
         applied since the previous step (V_R, V_L), and the measured (v1, w1) when there is one
-        (None: differentiate successive poses). Never raises on bad input, never returns NaN."""
+        (None: differentiate successive poses). A body whose entries are not all finite was not
+        seen this period (occluded): the step predicts it. Never raises on bad input, never
+        returns NaN."""
         pose = np.asarray(pose, dtype=float)
         voltage = np.asarray(voltage, dtype=float)
         if not np.isfinite(t):
             return self._reject("non-finite timestamp", t)
-        if pose.shape != (4,) or not np.all(np.isfinite(pose)):
-            return self._reject("non-finite or malformed pose", t)
+        if pose.shape != (4,):
+            return self._reject("malformed pose", t)
         if voltage.shape != (2,) or not np.all(np.isfinite(voltage)):
             return self._reject("non-finite or malformed voltage", t)
         if measured is not None:
@@ -197,32 +242,35 @@ class ParticleFilter:
                 return self._reject("non-finite or malformed measured velocity", t)
         if self._t is not None and t <= self._t:
             return self._reject("repeated timestamp" if t == self._t else "timestamp went backwards", t)
-        if abs(math.cos(pose[2] - pose[3])) < JACKKNIFE_COS_MIN:
-            return self._reject("pose at jack-knife", t)
+        seen = np.array([np.all(np.isfinite(pose[:3])), np.isfinite(pose[3])])
         if self._pose is not None:  # unwrap headings against the previous pose
-            pose[2] = self._pose[2] + wrap_angle(pose[2] - self._pose[2])
-            pose[3] = self._pose[3] + wrap_angle(pose[3] - self._pose[3])
-        if measured is None and self._pose is not None:
-            dt = t - self._t
-            d = pose - self._pose
-            heading = 0.5 * (pose[2] + self._pose[2])
-            measured = np.array([(d[0] * math.cos(heading) + d[1] * math.sin(heading)) / dt, d[2] / dt])
-            self.stats["differentiated"] += 1
-        if not self.initialised or (self._t is not None and t - self._t > self.config.max_gap):
+            pose[2:] = self._pose[2:] + wrap_angle(pose[2:] - self._pose[2:])
+        if not self.initialised or t - self._t > self.config.max_gap:
+            if not seen.all():
+                return self._reject("no complete pose to start from", t)
+            if abs(math.cos(pose[2] - pose[3])) < JACKKNIFE_COS_MIN:
+                return self._reject("pose at jack-knife", t)
             if self.initialised:
                 self.stats["reinitialised: gap"] += 1
-            self._initialise(pose, None if measured is None else measured)
-            self._t, self._pose = t, pose
+            self._lost = self.initialised  # the first start is the launcher's to gate; after a gap, re-converge
+            self._start_track(t, pose, measured)
             return self._finish(t, accepted=True)
+        used = seen
         try:
-            self._step(t - self._t, pose, voltage, measured)
+            used = self._step(t, pose, seen, voltage, measured)
         except JackknifeError as exc:  # a propagated particle reached the singularity
             self.stats["reinitialised: propagation failed"] += 1
-            self._initialise(pose, measured)
-            self._t, self._pose = t, pose
+            if not seen.all():
+                return self._reject(f"propagation failed with a body unseen: {exc}", t)
+            self._start_track(t, pose, measured)
             return self._finish(t, accepted=True, reason=str(exc))
+        return self._finish(t, accepted=True, used=used)
+
+    def _start_track(self, t, pose, measured):
+        self._initialise(pose, measured)
         self._t, self._pose = t, pose
-        return self._finish(t, accepted=True)
+        self._seen_at = np.array([t, t])
+        self._candidate, self._candidate_count = None, 0
 
     # ------------------------------------------------------------------ the filter
     def _propagate(self, pose, voltage, dt):
@@ -262,9 +310,12 @@ class ParticleFilter:
             x1, y1, th1 = m.leader_pose(state[:4])
         return np.column_stack([x1, y1, th1, state[2]]), state[4:].T.copy()
 
-    def _step(self, dt, pose, voltage, measured):
+    def _step(self, t, pose, seen, voltage, measured):
+        """Predict, gate the measured pose against the prediction, weight, resample. Returns which
+        bodies' measured poses were used (leader, follower)."""
         cfg = self.config
         n = len(self.z)
+        dt = t - self._t
         predicted_pose, z = self._propagate(self._pose, voltage, dt)
         # process noise on (v1, w1), expressed on z at the predicted hitch angle
         c = np.cos(predicted_pose[:, 2] - predicted_pose[:, 3])
@@ -278,27 +329,127 @@ class ParticleFilter:
         # particles that diverged or reached the jack-knife get no weight (and are resampled away)
         good = np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(predicted_pose), axis=1) & (np.abs(c) > JACKKNIFE_COS_MIN)
         self.stats["particles lost"] += int(n - good.sum())
+        if not good.any():
+            self.stats["recovered: every particle lost"] += 1
+            if not seen.all():
+                raise JackknifeError("every particle diverged")
+            self._start_track(t, pose, measured)
+            return seen
+        prior = np.where(good, self.weights, 0.0)
+        total = prior.sum()
+        prior = prior / total if np.isfinite(total) and total > 0 else good / good.sum()  # weights lost: recovered below
+        predicted = prior @ np.where(good[:, None], predicted_pose, 0.0)
+        spread = prior @ (np.where(good[:, None], predicted_pose, predicted) - predicted) ** 2
+        seen = seen & ~self._repeated(pose, seen, predicted)
+        if not seen[0]:
+            measured = None  # the leader's twist comes from the same tracker as its pose
+        used = seen & self._gate(pose, seen, predicted, spread)
+        new_pose = np.where(np.array([used[0]] * 3 + [used[1]]), pose, predicted)
+        if used[1] and abs(math.cos(new_pose[2] - new_pose[3])) < JACKKNIFE_COS_MIN:
+            self.stats["gated: pose at jack-knife"] += 1  # a glitch, or a real fold that the ride-through limit will stop
+            used[1], new_pose[3] = False, predicted[3]
+        self._track(t, pose, seen, used, new_pose)
+        if self._t == t:  # _track started a new track here
+            return seen
+        if measured is None and used[0] and self._seen_at[0] == self._t:
+            d = new_pose - self._pose  # differentiate successive measured leader poses
+            heading = 0.5 * (new_pose[2] + self._pose[2])
+            measured = np.array([(d[0] * math.cos(heading) + d[1] * math.sin(heading)) / dt, d[2] / dt])
+            self.stats["differentiated"] += 1
         c = np.where(good, c, 1.0)
         z[~good] = 0.0
-        predicted_pose[~good] = pose
+        predicted_pose[~good] = new_pose
         v, w = z[:, 0] / c, z[:, 1]
-        if measured is not None and cfg.adapt_rate > 0 and good.any():
+        if measured is not None and cfg.adapt_rate > 0:
             self._match_covariance(v[good], w[good], self.weights[good], measured)
         with np.errstate(all="ignore"):  # lost particles are masked out below
-            loglik = self._log_likelihood(predicted_pose, pose, v, w, measured)
+            loglik = self._log_likelihood(predicted_pose, new_pose, v, w, measured, used[0])
         loglik = np.where(good, loglik, -np.inf)
-        if not good.any():
-            loglik[:] = np.nan  # nothing left: recover below
         logprior = np.log(np.maximum(self.weights, 1e-300))
         logw = logprior + self._tempered(loglik, logprior)
         logw -= logw.max()
         weights = np.exp(logw)
         total = weights.sum()
+        for i in (0, 1):
+            if used[i]:
+                self._seen_at[i] = t
+        self._t, self._pose = t, new_pose
         if not np.isfinite(total) or total <= 0:
             self.stats["recovered: weights collapsed"] += 1
-            self._initialise(pose, measured)
-            return
-        self._finish_step(z, weights, pose, c, n)
+            self._initialise(new_pose, measured)
+            return used
+        self._finish_step(z, weights, new_pose, c, n)
+        return used
+
+    def _repeated(self, pose, seen, predicted):
+        """A body whose pose repeats the previous one to the bit while the prediction says it
+        moved (1 mm, 1 mrad) is a frozen tracker, not a measurement: mocap noise never repeats
+        itself. Counted as unseen; a robot that really stands still predicts no motion."""
+        stale = np.zeros(2, dtype=bool)
+        previous, self._last_measured = self._last_measured, np.where(np.array([seen[0]] * 3 + [seen[1]]), pose, np.nan)
+        if previous is None:
+            return stale
+        moved = predicted - self._pose
+        same = np.abs(np.concatenate([pose[:2] - previous[:2], wrap_angle(pose[2:] - previous[2:])])) < 1e-12  # headings come unwrapped
+        stale[0] = seen[0] and same[:3].all() and (math.hypot(moved[0], moved[1]) > 1e-3 or abs(moved[2]) > 1e-3)
+        stale[1] = seen[1] and same[3] and abs(moved[3]) > 1e-3
+        for body, name in ((0, "leader"), (1, "follower")):
+            if stale[body]:
+                self.stats[f"stale: {name} pose repeated"] += 1
+        return stale
+
+    def _gate(self, pose, seen, predicted, spread):
+        """The innovation gate: is each body's measured pose consistent with the prediction? Its
+        innovation within `gate_sigmas` predicted std (the particles' spread and the mocap noise)
+        plus a floor for what the model may miss over one period (`gate_position`,
+        `gate_heading`). A marker swap (a jump, a heading flipped by pi) is far outside; the mocap
+        noise and model error of an ordinary period are far inside."""
+        cfg = self.config
+        ok = np.ones(2, dtype=bool)
+        if not cfg.innovation_gate:
+            return ok
+        d = np.where(np.array([seen[0]] * 3 + [seen[1]]), pose - predicted, 0.0)
+        d[2:] = wrap_angle(d[2:])
+        k, sp, sh = cfg.gate_sigmas, cfg.sigma_position, cfg.sigma_heading
+        heading_tol = k * np.sqrt(spread[2:] + sh**2) + cfg.gate_heading
+        ok[0] = (
+            math.hypot(d[0], d[1]) <= k * math.sqrt(spread[0] + spread[1] + 2 * sp**2) + cfg.gate_position and abs(d[2]) <= heading_tol[0]
+        )
+        ok[1] = abs(d[3]) <= heading_tol[1]
+        for body, name in ((0, "leader"), (1, "follower")):
+            if seen[body] and not ok[body]:
+                self.stats[f"gated: {name}"] += 1
+        return ok
+
+    def _track(self, t, pose, seen, used, new_pose):
+        """Lost or tracking. Poses rejected by the gate that agree with each other, frame after
+        frame, are where the robots really are (moved by hand, pushed): from the second such frame
+        the filter says it is lost (the controller stops), at `reacquire_frames` it starts a new
+        track there. A body unseen beyond `ride_through` is lost too. Tracking resumes once both
+        poses are accepted and the estimate has re-converged (checked in _finish)."""
+        cfg = self.config
+        rejected = seen & ~used
+        if rejected.any():
+            candidate = np.where(np.array([seen[0]] * 3 + [seen[1]]), pose, new_pose)
+            previous = self._candidate
+            agrees = previous is not None and (
+                math.hypot(*(candidate[:2] - previous[:2])) <= cfg.gate_position
+                and np.all(np.abs(wrap_angle(candidate[2:] - previous[2:])) <= cfg.gate_heading)
+            )
+            self._candidate, self._candidate_count = candidate, (self._candidate_count + 1 if agrees else 1)
+            if self._candidate_count >= 2:
+                self._lost = True
+            if self._candidate_count >= cfg.reacquire_frames and seen.all():
+                self.stats["reinitialised: new track"] += 1
+                self._start_track(t, candidate, None)
+                self._lost = True
+        else:
+            self._candidate, self._candidate_count = None, 0
+        unseen = t - np.where(used, t, self._seen_at)
+        if unseen.max() > cfg.ride_through + 1e-6:
+            if not self._lost:
+                self.stats["lost: unseen beyond ride_through"] += 1
+            self._lost = True
 
     def _match_covariance(self, v, w, weights, measured):
         """Process noise from the innovations (covariance matching): the measured velocity minus
@@ -347,12 +498,12 @@ class ParticleFilter:
         self.stats["tempered"] += 1
         return np.where(finite, low * centred, -np.inf)
 
-    def _log_likelihood(self, predicted_pose, pose, v, w, measured):
+    def _log_likelihood(self, predicted_pose, pose, v, w, measured, leader_measured=True):
         cfg = self.config
         logw = np.zeros(len(v))
         if measured is not None:
             logw = logw - 0.5 * (((measured[0] - v) / cfg.sigma_v) ** 2 + ((measured[1] - w) / cfg.sigma_w) ** 2)
-        if cfg.pose_likelihood:
+        if cfg.pose_likelihood and leader_measured:
             sp, sh = math.sqrt(2) * cfg.sigma_position, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
             d = predicted_pose - pose
             # the leader's own pose only: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1 hold whatever
@@ -395,7 +546,7 @@ class ParticleFilter:
             spread = self.z.max(axis=0) - self.z.min(axis=0)
             self.z += cfg.roughening * spread * n ** (-0.5) * self.rng.standard_normal(self.z.shape)
 
-    def _finish(self, t, accepted, reason=""):
+    def _finish(self, t, accepted, reason="", used=(True, True)):
         self.stats["steps"] += 1
         if self._mean is None:  # (re)initialised this step: the estimate is the particles' spread
             self._estimate_from(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
@@ -405,6 +556,11 @@ class ParticleFilter:
             self._initialise(self._pose, None)
             self._estimate_from(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
             mean, cov = self._mean, self._cov
-        self.last = Estimate(float(t), float(mean[0]), float(mean[1]), cov.copy(), accepted, reason)
+        if self._lost and all(used) and self._candidate is None and math.sqrt(max(cov[0, 0], 0.0)) <= self.config.converged_std_v:
+            self._lost = False
+            self.stats["resumed"] += 1
+        pose = tuple(float(x) for x in self._pose)
+        used = tuple(bool(u) for u in used)
+        self.last = Estimate(float(t), float(mean[0]), float(mean[1]), cov.copy(), accepted, reason, pose, used, not self._lost)
         self._mean = None
         return self.last

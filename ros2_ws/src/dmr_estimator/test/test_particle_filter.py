@@ -45,7 +45,7 @@ def test_covariance_is_honest(name):
     assert 0.80 <= coverage(simulate(load_scenario(name))) <= 0.999
 
 
-def drive(pf, plant, steps, rng, start=0, measured=True, voltage=(1.2, 1.0)):
+def drive(pf, plant, steps, rng, start=0, measured=True, voltage=(1.2, 1.0), corrupt=None):
     out = []
     for k in range(start, start + steps):
         x1, y1, th1 = plant.model.leader_pose(plant.q)
@@ -57,6 +57,8 @@ def drive(pf, plant, steps, rng, start=0, measured=True, voltage=(1.2, 1.0)):
             math.remainder(th1, 2 * math.pi),
             math.remainder(plant.q[2], 2 * math.pi),
         )
+        if corrupt is not None:
+            pose, meas = corrupt(k, np.array(pose), meas)
         est = pf.update(k * 0.1, pose, voltage if k > start else (0.0, 0.0), meas)
         out.append((est, v, w))
         plant.step(0.1, voltage)
@@ -105,7 +107,7 @@ def test_bad_inputs_never_give_nan():
     pose = (*plant.model.leader_pose(plant.q), plant.q[2])
     t = pf._t
     cases = [
-        (t + 0.1, (np.nan, 0, 0, 0), (1, 1), (0.1, 0.0), "non-finite or malformed pose"),
+        (t + 0.1, (0, 0, 0), (1, 1), (0.1, 0.0), "malformed pose"),
         (t + 0.1, pose, (1, 1), (np.inf, 0.0), "non-finite or malformed measured velocity"),
         (t + 0.1, pose, (np.nan, 1), (0.1, 0.0), "non-finite or malformed voltage"),
         (t, pose, (1, 1), (0.1, 0.0), "repeated timestamp"),
@@ -121,6 +123,71 @@ def test_bad_inputs_never_give_nan():
     assert est.accepted and np.isfinite(est.v) and pf.stats["reinitialised: gap"] == 1
     est = pf.update(t + 2.2, pose, (1, 1), (0.15, 0.05))
     assert np.isfinite(est.v) and np.all(np.isfinite(est.covariance))
+
+
+def _true_pose(plant):
+    return np.array([*plant.model.leader_pose(plant.q), plant.q[2]])
+
+
+def test_an_outlier_frame_is_gated_out_and_the_prediction_used():
+    """A marker swap: one leader frame 0.3 m off with its heading flipped by pi. Against the same
+    run without it (same seeds): the pose used is the prediction, the estimate hardly moves."""
+
+    def swap(k, pose, meas):
+        return (pose + [0.3, 0.0, math.pi, 0.0], meas) if k == 30 else (pose, meas)
+
+    def run(config, corrupt):
+        plant, pf, rng = Plant(z0=(0.15, 0.1)), ParticleFilter(config=config, seed=3), np.random.default_rng(3)
+        drive(pf, plant, 30, rng)
+        truth = _true_pose(plant)
+        return pf, truth, [e for e, _, _ in drive(pf, plant, 2, rng, start=30, corrupt=corrupt)]
+
+    pf, truth, (est, after) = run(PFConfig(), swap)
+    _, _, (clean, clean_after) = run(PFConfig(), None)
+    assert est.pose_measured == (False, True) and est.tracking and pf.stats["gated: leader"] == 1
+    assert np.hypot(*(np.array(est.pose[:2]) - truth[:2])) < 0.01 and abs(math.remainder(est.pose[2] - truth[2], 2 * math.pi)) < 0.05
+    assert abs(est.v - clean.v) < 0.01 and abs(est.w - clean.w) < 0.05
+    assert after.pose_measured == (True, True) and after.tracking and abs(after.v - clean_after.v) < 0.01
+    _, _, (ungated, _) = run(PFConfig(innovation_gate=False), swap)  # without the gate: straight into the state
+    assert ungated.pose_measured == (True, True) and np.hypot(*(np.array(ungated.pose[:2]) - truth[:2])) > 0.25
+
+
+def test_an_occlusion_rides_through_on_the_prediction_then_stops_and_recovers():
+    plant, pf, rng = Plant(z0=(0.15, 0.1)), ParticleFilter(seed=5), np.random.default_rng(5)
+    drive(pf, plant, 30, rng)
+
+    def occlude(first, last):
+        def corrupt(k, pose, meas):
+            if first <= k <= last:
+                pose[:3] = np.nan
+                return pose, None
+            return pose, meas
+
+        return corrupt
+
+    short = drive(pf, plant, 3, rng, start=30, corrupt=occlude(30, 32))  # 0.3 s: ride_through
+    assert all(e.tracking and e.pose_measured == (False, True) for e, _, _ in short)
+    assert np.hypot(*(np.array(short[-1][0].pose[:2]) - _true_pose(plant)[:2])) < 0.05
+    back = drive(pf, plant, 2, rng, start=33)
+    assert all(e.tracking and e.pose_measured == (True, True) for e, _, _ in back)
+    long = drive(pf, plant, 8, rng, start=35, corrupt=occlude(35, 40))  # 0.6 s
+    assert [e.tracking for e, _, _ in long[:6]] == [True] * 3 + [False] * 3  # lost from the 4th unseen frame (0.4 s)
+    resumed = [e.tracking for e, _, _ in drive(pf, plant, 30, rng, start=43)]
+    assert resumed[-1] and pf.stats["resumed"] == 1
+    assert all(np.isfinite(e.v) for e, _, _ in long)
+
+
+def test_a_sustained_jump_is_a_new_track_after_a_few_frames():
+    """The robots were moved by hand: 0.5 m away, and they stay there."""
+    plant, pf, rng = Plant(z0=(0.15, 0.1)), ParticleFilter(seed=6), np.random.default_rng(6)
+    drive(pf, plant, 30, rng)
+    moved = drive(pf, plant, 20, rng, start=30, corrupt=lambda k, pose, meas: (pose + [0.5, 0.2, 0.0, 0.0], meas))
+    tracking = [e.tracking for e, _, _ in moved]
+    assert tracking[:3] == [True, False, False]  # predicted once, then lost: the controller stops
+    assert pf.stats["reinitialised: new track"] == 1 and tracking[-1]
+    assert np.hypot(*(np.array(moved[-1][0].pose[:2]) - _true_pose(plant)[:2] - [0.5, 0.2])) < 0.05
+    errors = np.array([(e.v - v, e.w - w) for e, v, w in moved[-5:]])
+    assert np.abs(errors).max(axis=0).tolist() < [0.05, 0.3]
 
 
 def test_heading_wrap_and_pose_differencing():

@@ -9,6 +9,17 @@ The port is either a device path (a USB-serial adapter, a socat pty) opened with
 pseudo-terminal that the emulator creates itself (`create_pty`), whose slave side it links to a
 stable path so that the bridge can open it by name and reopen it after a restart.
 
+Faults of the radio link (scenario `faults:`, LINK_FAULTS), on what the robot receives, for
+`duration` s from `at` on the emulator's clock (dmr_sim's simulated time):
+
+* `packet_loss` {probability, burst}: a frame is lost with `probability`; a loss takes the next
+  `burst` - 1 frames with it.
+* `corruption` {probability, bits}: `bits` random bits of a frame are flipped with
+  `probability`; the frame's checksum rejects it, and no voltage from it is ever applied.
+* `link_latency` {delay}: frames take effect `delay` s after they arrive.
+* `unplug`: the port disappears for `duration` s, then returns (dmr_sim closes its pty and makes
+  a new one at the same link path; the bridge reconnects).
+
 Standalone: ``dmr_robot_emulator --port /dev/ttyUSB0`` or ``--create-pty /tmp/dmr_robot``;
 ``--log FILE`` writes one JSON line per received command (and per watchdog stop).
 """
@@ -26,8 +37,53 @@ import sys
 import threading
 import time
 import tty
+from dataclasses import dataclass
+
+import numpy as np
+
+from dmr_dynamics.faults import Fault
 
 from . import protocol as P
+
+
+@dataclass(frozen=True)
+class PacketLoss(Fault):
+    probability: float = 0.3
+    burst: int = 1
+    TYPE = "packet_loss"
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._at_most("probability", 1.0)
+        if not (isinstance(self.burst, int) and self.burst >= 1):
+            raise ValueError(f"fault 'packet_loss': 'burst' must be an integer >= 1, got {self.burst!r}")
+
+
+@dataclass(frozen=True)
+class Corruption(Fault):
+    probability: float = 0.3
+    bits: int = 1
+    TYPE = "corruption"
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._at_most("probability", 1.0)
+        if not (isinstance(self.bits, int) and self.bits >= 1):
+            raise ValueError(f"fault 'corruption': 'bits' must be an integer >= 1, got {self.bits!r}")
+
+
+@dataclass(frozen=True)
+class LinkLatency(Fault):
+    delay: float = 0.1  # s
+    TYPE = "link_latency"
+
+
+@dataclass(frozen=True)
+class Unplug(Fault):
+    TYPE = "unplug"
+
+
+LINK_FAULTS = {c.TYPE: c for c in (PacketLoss, Corruption, LinkLatency, Unplug)}
 
 
 def link_to(target: str, link: str):
@@ -106,9 +162,24 @@ class RobotEmulator:
     """Robot side of the link. Call `poll()` in a loop, or `start()` a background thread."""
 
     def __init__(
-        self, port, api_mode: str = "2", address64: int = P.DEFAULT_LEADER_ADDRESS, watchdog: float = P.FIRMWARE_WATCHDOG, on_event=None
+        self,
+        port,
+        api_mode: str = "2",
+        address64: int = P.DEFAULT_LEADER_ADDRESS,
+        watchdog: float = P.FIRMWARE_WATCHDOG,
+        on_event=None,
+        clock=time.monotonic,
+        faults=(),
+        seed: int = 0,
     ):
         self.port = port
+        self.clock = clock  # the robot's time: the watchdog's and the faults'
+        self.faults = tuple(f for f in faults if not isinstance(f, Unplug))  # unplugging is the port owner's
+        self._fault_rng = np.random.default_rng([seed, 2])
+        self._burst_left = 0
+        self._delayed = []  # (due, frame) under link latency
+        self.lost = 0
+        self.corrupted = 0
         self.api_mode = api_mode
         self.address64 = address64
         self.watchdog = watchdog
@@ -133,11 +204,48 @@ class RobotEmulator:
         ready, _, _ = select.select([self.port.fileno()], [], [], timeout)
         if ready:
             for frame in self.parser.feed(self.port.read()):
-                self._handle(frame)
+                self._receive(frame)
+        now = self.clock()
+        while self._delayed and self._delayed[0][0] <= now + 1e-9:
+            self._handle(self._delayed.pop(0)[1])
         self._check_watchdog()
 
+    def _receive(self, frame: P.Frame):
+        """A frame off the wire, through the link's faults (the radio's view of it)."""
+        now = self.clock()
+        active = [f for f in self.faults if f.active(now)]
+        for f in active:
+            if isinstance(f, PacketLoss) and (self._burst_left > 0 or self._fault_rng.random() < f.probability):
+                self._burst_left = (self._burst_left or f.burst) - 1
+                self.lost += 1
+                self._emit({"t": now, "lost": True})
+                return
+            if isinstance(f, Corruption) and self._fault_rng.random() < f.probability:
+                self._corrupt(frame, f.bits, now)
+                return
+        for f in active:
+            if isinstance(f, LinkLatency):
+                self._delayed.append((now + f.delay, frame))
+                return
+        self._handle(frame)
+
+    def _corrupt(self, frame, bits, now):
+        """Flip bits of the frame as it was on the wire and parse it again: the checksum (or the
+        command's own checks) must reject it."""
+        if self.api_mode == "transparent":
+            raw = bytearray(P.build_transparent(frame.data))
+        else:
+            raw = bytearray(P.build_frame(frame.data, escaped=self.api_mode == "2"))
+        for position in self._fault_rng.choice(len(raw) * 8, size=min(bits, len(raw) * 8), replace=False):
+            raw[position // 8] ^= 1 << (position % 8)
+        self.corrupted += 1
+        frames = P.FrameParser(self.api_mode).feed(bytes(raw))
+        for spoiled in frames:
+            self._handle(spoiled)
+        self._emit({"t": now, "corrupted": True, "passed": len(frames)})
+
     def _handle(self, frame: P.Frame):
-        now = time.monotonic()
+        now = self.clock()
         if frame.frame_type not in (P.TX_REQUEST, P.TRANSPARENT):
             return  # a robot's radio only acts on data addressed to it
         if frame.frame_type == P.TX_REQUEST and frame.address64 not in (self.address64, 0xFFFF):
@@ -158,7 +266,7 @@ class RobotEmulator:
         self._emit({"t": now, "seq": command.sequence, "enabled": command.enabled, "u_right": voltage[0], "u_left": voltage[1]})
 
     def _check_watchdog(self):
-        now = time.monotonic()
+        now = self.clock()
         with self._lock:
             expired = self._last_valid is not None and now - self._last_valid > self.watchdog
             if expired:
