@@ -69,7 +69,7 @@ NODES = (
         "vicon_sim",
         "dmr_bringup.vicon_sim_node",
         (LEADER_POSE, FOLLOWER_POSE, LEADER_TWIST, DIAGNOSTICS),
-        (TRUTH_LEADER, TRUTH_FOLLOWER),
+        (TRUTH_LEADER, TRUTH_FOLLOWER, START),
         simulation_only=True,
     ),
     NodeSpec(

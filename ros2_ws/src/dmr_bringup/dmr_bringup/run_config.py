@@ -11,7 +11,11 @@ import yaml
 from dmr_common.node import to_parameter
 from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE
 
+from dmr_dynamics.faults import faults_to_json
+from dmr_dynamics.mocap import MOCAP_FAULTS
 from dmr_dynamics.model import DMRParams
+from dmr_dynamics.plant import PLANT_FAULTS
+from dmr_xbee_bridge.robot_emulator import LINK_FAULTS
 
 from .graph import nodes_for
 from .scenario import Scenario, run_setup
@@ -57,6 +61,8 @@ def node_parameters(
             "initial_pose": list(setup.initial_pose),
             "firmware_elf": str(firmware[0]) if firmware else "",
             "firmware_harness": str(firmware[1]) if firmware else "",
+            "faults": faults_to_json(scenario.faults, {**PLANT_FAULTS, **LINK_FAULTS}),
+            "seed": scenario.seed,
             **_model(setup.true),
             **_section("plant", setup.effects.to_dict()),
         },
@@ -67,6 +73,8 @@ def node_parameters(
             "velocity_noise": noise.velocity,
             "yaw_rate_noise": noise.yaw_rate,
             "seed": setup.mocap_seed,
+            "lockstep": lockstep,
+            "faults": faults_to_json(scenario.faults, MOCAP_FAULTS),
         },
         "estimator": {
             "rate_hz": scenario.rate_hz,
@@ -92,8 +100,6 @@ def node_parameters(
             "polar_origin": list(setup.trajectory.origin),
             "rate_hz": scenario.rate_hz,
             "sync_stamps": lockstep,
-            "leader_pose_topic": leader_topic,
-            "follower_pose_topic": follower_topic,
             **_model(nominal),
             **_section("gains", setup.controller().config.to_dict()),
         },

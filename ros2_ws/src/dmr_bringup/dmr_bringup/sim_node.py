@@ -12,6 +12,13 @@ Lockstep (the launcher's --fast): time is simulated. Per control period T = 1/co
 dmr_sim publishes /clock and the truth for t_k, waits for the command frame that the graph sends
 in answer, then integrates the plant over T with it and moves on: as fast as the graph can go,
 and the same inputs give the same run. Before the first period it waits for /dmr/start.
+
+Faults (`faults`: a JSON list of the scenario's robot and link faults, times from /dmr/start):
+the plant's (wheel_slip, stall, battery_sag, push) and the link's, which the emulator applies to
+what it receives (packet_loss, corruption, link_latency) on this node's clock, its watchdog
+too; `unplug` closes the pty for its duration (the link path disappears) and makes a new one
+at the same path, as a USB adapter pulled and plugged back in. In lockstep a lost, spoiled or
+delayed frame still answers its period (the robot keeps what it applied), so the run goes on.
 """
 
 from __future__ import annotations
@@ -20,15 +27,16 @@ import math
 import time
 
 from dmr_common.conversions import seconds_to_stamp, yaw_to_quaternion
-from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, positive, status
+from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.topics import CLOCK, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
+from dmr_dynamics.faults import faults_from_json
 from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
-from dmr_dynamics.plant import Plant, PlantEffects
+from dmr_dynamics.plant import PLANT_FAULTS, Plant, PlantEffects
 from dmr_xbee_bridge import protocol as P
-from dmr_xbee_bridge.robot_emulator import PtyPort, RobotEmulator, SerialPort
+from dmr_xbee_bridge.robot_emulator import LINK_FAULTS, PtyPort, RobotEmulator, SerialPort, Unplug
 
 from .firmware_robot import FirmwareRobot
 
@@ -56,6 +64,8 @@ class DMRSim(DMRNode):
         Param("firmware_elf", "", "the leader firmware's ELF to run in simavr instead of the emulator (real time only)"),
         Param("firmware_harness", "", "the simavr harness that runs firmware_elf (firmware/sim)"),
         Param("watchdog", P.FIRMWARE_WATCHDOG, "firmware watchdog: seconds without a valid frame before the motors stop", positive, "> 0"),
+        Param("faults", "[]", f"JSON list of robot and link faults ({', '.join([*PLANT_FAULTS, *LINK_FAULTS])}), times from /dmr/start"),
+        Param("seed", 0, "random seed of the link faults", non_negative, ">= 0"),
     ]
 
     def __init__(self):
@@ -64,19 +74,36 @@ class DMRSim(DMRNode):
         params = self.declare_section("model", DMRParams)
         effects = self.declare_section("plant", PlantEffects)
         q0 = DMRModel(params).q_from_leader_pose(*cfg["initial_pose"])
-        self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"])
+        try:
+            faults = faults_from_json(cfg["faults"], {**PLANT_FAULTS, **LINK_FAULTS})
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'faults': {exc}") from exc
+        self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"], faults=[f for f in faults if f.TYPE in PLANT_FAULTS])
+        self._start = None  # plant time at /dmr/start: fault times count from it
+        self.unplugs = [f for f in faults if isinstance(f, Unplug)]
+        self.unplugged = False
 
         self.frames = 0
         if cfg["firmware_elf"]:  # the real firmware in simavr drives the motors
+            if faults:
+                raise ParameterError("parameter 'faults': the firmware robot runs without injected faults (use the emulator)")
             if cfg["lockstep"]:
                 raise ParameterError("parameter 'firmware_elf': the firmware runs in wall-clock time; lockstep needs the emulator")
             self.port = self.emulator = FirmwareRobot(cfg["firmware_elf"], cfg["firmware_harness"], cfg["pty_link"])
         else:
             self.port = SerialPort(cfg["port"]) if cfg["port"] else PtyPort(cfg["pty_link"])
             self.emulator = RobotEmulator(
-                self.port, cfg["api_mode"], int(str(cfg["robot_address"]), 0), cfg["watchdog"], on_event=self._on_frame
+                self.port,
+                cfg["api_mode"],
+                int(str(cfg["robot_address"]), 0),
+                cfg["watchdog"],
+                on_event=self._on_frame,
+                clock=lambda: self.plant.t,
+                fault_clock=self.fault_time,
+                faults=[f for f in faults if f.TYPE in LINK_FAULTS],
+                seed=cfg["seed"],
             )
-            self.create_timer(0.01, lambda: self.emulator.poll(0.0), clock=self.steady_clock)
+            self.create_timer(0.01, self._poll, clock=self.steady_clock)
         self.get_logger().info(f"robot serial port: {self.port.path}")
         print(f"dmr_sim: serial port {self.port.path}", flush=True)  # the launcher waits for this line
 
@@ -96,13 +123,39 @@ class DMRSim(DMRNode):
             self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_truth)
 
     def _on_frame(self, event):
-        if "seq" in event:
-            self.frames += 1
+        if "seq" in event or event.get("lost") or event.get("corrupted") or event.get("delayed"):
+            self.frames += 1  # every frame that reached the robot answers its period, spoiled or not
 
     def _on_start(self, _msg):
         if not self.started:
             self.get_logger().info("start")
+            self._start = self.plant.t
         self.started = True
+
+    def fault_time(self) -> float:
+        """Seconds since /dmr/start on the plant's clock (the robot's own time), -inf before."""
+        return -math.inf if self._start is None else self.plant.t - self._start
+
+    def _poll(self, timeout=0.0):
+        """Read the link, through an unplugged port when a fault says so."""
+        self._replug()
+        if self.unplugged:
+            self.emulator.check_watchdog()
+        else:
+            self.emulator.poll(timeout)
+
+    def _replug(self):
+        now = self.fault_time()
+        out = any(f.active(now) for f in self.unplugs)
+        if out and not self.unplugged:
+            self.get_logger().warn(f"fault: unplugging the robot's serial port {self.port.path}")
+            self.port.close()
+            self.unplugged = True
+        elif not out and self.unplugged:
+            self.port = PtyPort(self.cfg["pty_link"])
+            self.emulator.replace_port(self.port)
+            self.unplugged = False
+            self.get_logger().warn(f"fault over: the robot's serial port is back at {self.port.path}")
 
     # ------------------------------------------------------------------ real time
     def _advance(self, dt, voltage):
@@ -133,15 +186,17 @@ class DMRSim(DMRNode):
         self._publish_clock(t)
         self._publish_truth(t)
         deadline = time.monotonic() + self.cfg["frame_timeout"]
-        while self.frames == frames_before:
-            self.emulator.poll(0.005)
+        while self.frames == frames_before and not self.unplugged:
+            self._poll(0.005)
             if time.monotonic() > deadline:
                 self.get_logger().error(
                     f"no command frame for t = {t:.2f} s within {self.cfg['frame_timeout']} s: integrating with 0 V",
                     throttle_duration_sec=5.0,
                 )
                 break
-        voltage = self.emulator.applied_voltage if self.frames > frames_before else (0.0, 0.0)
+        self._poll()  # the watchdog at this period's time (the robot's own, while unplugged)
+        answered = self.frames > frames_before or self.unplugged
+        voltage = self.emulator.applied_voltage if answered else (0.0, 0.0)
         self._advance(self.period, voltage)
         self.tick += 1
 
@@ -178,6 +233,9 @@ class DMRSim(DMRNode):
             sim_time=f"{self.plant.t:.2f}",
             frames=self.frames,
             watchdog_stops=getattr(self.emulator, "watchdog_stops", "n/a"),
+            frames_lost=getattr(self.emulator, "lost", "n/a"),
+            frames_corrupted=getattr(self.emulator, "corrupted", "n/a"),
+            unplugged=self.unplugged,
             hitch_angle=f"{hitch:.3f}",
             applied_voltage=str(self.emulator.applied_voltage),
         )

@@ -4,7 +4,10 @@ Subscribes /dmr/ground_truth/{leader,follower}; for each pair with the same stam
 `rate_hz` per second) publishes /vrpn_mocap/{leader,follower}/pose (geometry_msgs/PoseStamped,
 frame `world`) and /vrpn_mocap/leader/twist (geometry_msgs/TwistStamped, body frame: linear.x =
 v1, angular.z = w1), measured by dmr_dynamics.mocap (the library loop's own measurement model):
-the same truth and seed give the same measurements as `./dmr simulate`.
+the same truth and seed give the same measurements as `./dmr simulate`, faults included
+(`faults`: a JSON list of the scenario's mocap faults, times from /dmr/start). A body the mocap
+does not report (occluded, dropped) is not published in real time, as a mocap driver does; in
+lockstep it is published as a NaN pose (and twist), so that every period still has its poses.
 """
 
 from __future__ import annotations
@@ -12,12 +15,13 @@ from __future__ import annotations
 import math
 
 from dmr_common.conversions import pose_tuple, stamp_seconds, yaw_to_quaternion
-from dmr_common.node import OK, WARN, DMRNode, Param, non_negative, positive, status
-from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, LEADER_TWIST, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
+from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
+from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, LEADER_TWIST, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 
-from dmr_dynamics.mocap import Mocap, MocapNoise
+from dmr_dynamics.faults import faults_from_json
+from dmr_dynamics.mocap import MOCAP_FAULTS, Mocap, MocapNoise
 
 from .scenario import MOCAP_OWN_NOISE, PAPER_VELOCITY_NOISE
 
@@ -31,12 +35,21 @@ class ViconSim(DMRNode):
         Param("yaw_rate_noise", PAPER_VELOCITY_NOISE[1], "std of the measured w1, rad/s (delta_k)", non_negative, ">= 0"),
         Param("publish_twist", True, "publish /vrpn_mocap/leader/twist (without it the estimator differentiates poses)"),
         Param("seed", 0, "random seed of the noise"),
+        Param("lockstep", False, "simulated time in lockstep: an unseen body is published as a NaN pose, not left out"),
+        Param("faults", "[]", f"JSON list of mocap faults ({', '.join(MOCAP_FAULTS)}), times from /dmr/start"),
     ]
 
     def __init__(self):
         super().__init__("vicon_sim")
         c = self.cfg
-        self.mocap = Mocap(MocapNoise(c["position_noise"], c["heading_noise"], c["velocity_noise"], c["yaw_rate_noise"]), c["seed"])
+        try:
+            faults = faults_from_json(c["faults"], MOCAP_FAULTS)
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'faults': {exc}") from exc
+        noise = MocapNoise(c["position_noise"], c["heading_noise"], c["velocity_noise"], c["yaw_rate_noise"])
+        self.mocap = Mocap(noise, c["seed"], faults)
+        self._start = 0.0 if c["lockstep"] else None  # lockstep: sim time 0 is the start
+        self.unseen = 0
         self._pending = {}  # stamp -> {"leader": msg, "follower": msg}
         self._last = -math.inf
         self.published = 0
@@ -44,6 +57,11 @@ class ViconSim(DMRNode):
         self.twist_pub = self.publisher(LEADER_TWIST)
         self.subscribe(TRUTH_LEADER, lambda msg: self._on_truth("leader", msg))
         self.subscribe(TRUTH_FOLLOWER, lambda msg: self._on_truth("follower", msg))
+        self.subscribe(START, self._on_start)
+
+    def _on_start(self, _msg):
+        if self._start is None:
+            self._start = self.now()
 
     def _on_truth(self, name, msg: Odometry):
         t = stamp_seconds(msg.header.stamp)
@@ -60,15 +78,22 @@ class ViconSim(DMRNode):
 
     def _measure(self, leader: Odometry, follower: Odometry):
         truth = leader.twist.twist
-        poses = self.mocap.measure(pose_tuple(leader.pose.pose), pose_tuple(follower.pose.pose), (truth.linear.x, truth.angular.z))
-        measured = dict(zip(("leader", "follower"), poses[:2]))
-        if self.cfg["publish_twist"]:
+        # before the start, faults are not yet due
+        t = stamp_seconds(leader.header.stamp) - self._start if self._start is not None else -math.inf
+        poses = self.mocap.measure(pose_tuple(leader.pose.pose), pose_tuple(follower.pose.pose), (truth.linear.x, truth.angular.z), t)
+        lockstep = self.cfg["lockstep"]
+        unseen = (math.nan,) * 3
+        self.unseen += sum(p is None for p in poses[:2])
+        measured = {name: pose if pose is not None else unseen for name, pose in zip(("leader", "follower"), poses[:2])}
+        if self.cfg["publish_twist"] and (poses[2] is not None or lockstep):
             twist = TwistStamped()
             twist.header.stamp = leader.header.stamp
             twist.header.frame_id = "leader"
-            twist.twist.linear.x, twist.twist.angular.z = poses[2]
+            twist.twist.linear.x, twist.twist.angular.z = poses[2] or (math.nan, math.nan)
             self.twist_pub.publish(twist)
         for name in ("follower", "leader"):  # the leader's pose last: it triggers the estimator's step
+            if measured[name] is unseen and not lockstep:
+                continue
             msg = PoseStamped()
             msg.header.stamp = leader.header.stamp
             msg.header.frame_id = WORLD_FRAME
@@ -85,6 +110,8 @@ class ViconSim(DMRNode):
             "publishing" if self.published else "no ground truth yet",
             OK if self.published else WARN,
             measurements=self.published,
+            unseen_bodies=self.unseen,
+            faults=len(self.mocap.faults),
         )
 
 

@@ -10,6 +10,7 @@ an unknown type or key by name, as a scenario does elsewhere.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass, fields
 
@@ -70,3 +71,19 @@ def parse_fault(spec, types: dict) -> Fault:
 def parse_faults(specs, types: dict) -> tuple:
     """A list of fault mappings -> Faults of the given types (others are some other layer's)."""
     return tuple(parse_fault(s, types) for s in specs or () if isinstance(s, dict) and s.get("type") in types)
+
+
+def faults_from_json(text: str, types: dict) -> tuple:
+    """A node's `faults` parameter (a JSON list of fault mappings, all of `types`) -> Faults."""
+    try:
+        specs = json.loads(text or "[]")
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not a JSON list of faults: {exc}") from exc
+    if not isinstance(specs, list):
+        raise ValueError(f"must be a JSON list of fault mappings, got {text!r}")
+    return tuple(parse_fault(s, types) for s in specs)
+
+
+def faults_to_json(specs, types: dict) -> str:
+    """The mappings among `specs` of the given types, as a node's `faults` parameter."""
+    return json.dumps([s for s in specs if s.get("type") in types])

@@ -171,9 +171,11 @@ class RobotEmulator:
         clock=time.monotonic,
         faults=(),
         seed: int = 0,
+        fault_clock=None,
     ):
         self.port = port
-        self.clock = clock  # the robot's time: the watchdog's and the faults'
+        self.clock = clock  # the robot's time: the watchdog's and the latency's
+        self.fault_clock = fault_clock or clock  # when the faults are on
         self.faults = tuple(f for f in faults if not isinstance(f, Unplug))  # unplugging is the port owner's
         self._fault_rng = np.random.default_rng([seed, 2])
         self._burst_left = 0
@@ -208,12 +210,13 @@ class RobotEmulator:
         now = self.clock()
         while self._delayed and self._delayed[0][0] <= now + 1e-9:
             self._handle(self._delayed.pop(0)[1])
-        self._check_watchdog()
+        self.check_watchdog()
 
     def _receive(self, frame: P.Frame):
         """A frame off the wire, through the link's faults (the radio's view of it)."""
         now = self.clock()
-        active = [f for f in self.faults if f.active(now)]
+        fault_now = self.fault_clock()
+        active = [f for f in self.faults if f.active(fault_now)]
         for f in active:
             if isinstance(f, PacketLoss) and (self._burst_left > 0 or self._fault_rng.random() < f.probability):
                 self._burst_left = (self._burst_left or f.burst) - 1
@@ -226,6 +229,7 @@ class RobotEmulator:
         for f in active:
             if isinstance(f, LinkLatency):
                 self._delayed.append((now + f.delay, frame))
+                self._emit({"t": now, "delayed": True})
                 return
         self._handle(frame)
 
@@ -265,7 +269,11 @@ class RobotEmulator:
         self.commands += 1
         self._emit({"t": now, "seq": command.sequence, "enabled": command.enabled, "u_right": voltage[0], "u_left": voltage[1]})
 
-    def _check_watchdog(self):
+    def replace_port(self, port):
+        """A new port (plugged back in): a fresh parser, nothing half-read from the old one."""
+        self.port, self.parser = port, P.FrameParser(self.api_mode)
+
+    def check_watchdog(self):
         now = self.clock()
         with self._lock:
             expired = self._last_valid is not None and now - self._last_valid > self.watchdog
