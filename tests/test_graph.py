@@ -11,24 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from dmr_common.topics import TOPICS
+from graph_run import DOMAIN, descendant, launch, launch_cmd
 
 from dmr_bringup.analysis import bag_metrics, load
 from dmr_bringup.bag import read_messages
 from dmr_bringup.closed_loop import simulate
 from dmr_bringup.recorder import PERIODIC_TOPICS
 from dmr_bringup.scenario import load_scenario
-
-DOMAIN = 10 + os.getpid() % 80  # this session's own graph; each launch below adds to it
-
-
-def launch_cmd(tmp_path, domain_offset, *args):
-    return [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--record", str(tmp_path), "--domain-id",
-            str(DOMAIN + domain_offset), *args]  # fmt: skip
-
-
-def launch(tmp_path, *args, domain_offset=0, timeout=240):
-    result = subprocess.run(launch_cmd(tmp_path, domain_offset, *args), capture_output=True, text=True, timeout=timeout)
-    return result, sorted(Path(tmp_path).glob("*.mcap"))
 
 
 def kill_mid_run(tmp_path, domain_offset, module, after):
@@ -49,44 +38,8 @@ def kill_mid_run(tmp_path, domain_offset, module, after):
     return proc.returncode, "".join(out) + rest, sorted(Path(tmp_path).glob("*.mcap"))[0]
 
 
-def descendant(root: int, module: str) -> int:
-    """The pid of the process below `root` (our own launch) running `python -m module`; never a
-    process of another run on the same machine."""
-    parents, cmdlines = {}, {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-                cmdlines[int(entry.name)] = (entry / "cmdline").read_bytes().split(b"\0")
-            except (OSError, IndexError, ValueError):  # gone meanwhile
-                continue
-
-    def below(pid):
-        while pid in parents:
-            pid = parents[pid]
-            if pid == root:
-                return True
-        return False
-
-    found = [p for p, cmd in cmdlines.items() if module.encode() in cmd and below(p)]
-    assert len(found) == 1, (module, found)
-    return found[0]
-
-
 def ground_truth_bytes(bag):
     return [data for topic, _, data, _ in read_messages(bag) if topic == "/dmr/ground_truth/leader"]
-
-
-@pytest.fixture(scope="module")
-def fast_runs(tmp_path_factory):
-    """Two lockstep runs of the same scenario and seed."""
-    out = []
-    for i in range(2):
-        d = tmp_path_factory.mktemp(f"fast{i}")
-        result, bags = launch(d, "--fast", "--duration", "20", domain_offset=i)
-        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-        out.append((result, bags[0]))
-    return out
 
 
 def test_fast_graph_closes_the_loop_like_the_library(fast_runs):

@@ -12,6 +12,12 @@ non-zero naming the node when a node dies.
 
 --fast: simulated time in lockstep (dmr_sim publishes /clock and waits for each command), as
 fast as the graph goes; every node uses stamps, not arrival order, so runs repeat.
+
+--respawn NODE,...: those nodes are started again `--respawn-delay` s after they die (a
+respawned recorder writes a new file beside the first, `BAG.respawnN.mcap`); a death of any other
+node ends the run. The scenario's `kill` faults are the launcher's: it SIGKILLs the named node
+at that time of the run. Every death, kill and respawn goes on /diagnostics as
+`launcher: supervisor`, so the bag holds it.
 """
 
 from __future__ import annotations
@@ -27,11 +33,14 @@ from pathlib import Path
 
 import rclpy
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from dmr_common.conversions import stamp_seconds
 from dmr_common.topics import CLOCK, DIAGNOSTICS, FOLLOWER_POSE, LEADER_POSE, START, VELOCITY_ESTIMATE
 from geometry_msgs.msg import PoseStamped, TwistWithCovarianceStamped
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Empty
+
+from dmr_estimator.particle_filter import PFConfig
 
 from .analysis import bag_metrics
 from .bag import check_bag, read_metadata
@@ -39,7 +48,7 @@ from .firmware_robot import build_firmware
 from .graph import BY_NAME, NODES, nodes_for, outputs, start_gate
 from .replay import load_plan, play
 from .run_config import Hardware, node_parameters
-from .scenario import Scenario, load_scenario
+from .scenario import PROCESS_FAULTS, Scenario, load_scenario
 from .supervisor import LaunchError, Supervisor, ros_environment
 
 DEFAULT_SCENARIO = "trial1_sinusoid"
@@ -51,12 +60,33 @@ class StartChecks:
     """Hardware: what must hold before the robot is driven."""
 
     pose_timeout: float = 15.0  # s to wait for both pose topics and a converged estimate
-    converged_std: float = 0.05  # m/s: std of v1 under which the estimate counts as converged
+    converged_std: float = PFConfig.converged_std_v  # m/s: std of v1 under which the estimate counts as converged
     ask: bool = True  # on a terminal, ask before the start
 
 
+@dataclass(frozen=True)
+class Respawn:
+    """Which nodes come back when they die, and after how long (ros2 launch's convention)."""
+
+    nodes: tuple = ()
+    delay: float = 1.0
+
+
+def _respawned(name: str, params: dict, count: int) -> dict:
+    """A respawned node's parameters: the recorder writes a new file (the killed one stays as it
+    is, for `bag recover`); the estimator does not report tracking before it has converged (the
+    robots are moving: its first guess is no start)."""
+    if name == "estimator":
+        return {**params, "pf.converge_first": True}
+    if name != "recorder":
+        return params
+    first = Path(params["output"])
+    return {**params, "output": str(first.with_name(f"{first.stem}.respawn{count}{first.suffix}"))}
+
+
 def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: int | None, settle: float,
-        hardware: Hardware | None = None, checks: StartChecks = StartChecks(), robot: str = "emulator") -> int:  # fmt: skip
+        hardware: Hardware | None = None, checks: StartChecks = StartChecks(), robot: str = "emulator",
+        respawn: Respawn = Respawn()) -> int:  # fmt: skip
     """One run in `run_dir` (its bag there unless not `record`); 0 when it ran to its end. robot
     "firmware": the leader firmware in simavr at the far end of the link instead of the emulator."""
     run_dir = run_dir.resolve()
@@ -66,8 +96,23 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     fast = fast and hardware is None
     firmware = build_firmware(work / "firmware") if robot == "firmware" and hardware is None else None
     params = node_parameters(scenario, fast, str(work / "robot"), bag, hardware, firmware)  # a bad scenario stops here
+    unknown = sorted(set(respawn.nodes) - set(params))
+    if unknown:
+        raise ValueError(f"--respawn: {', '.join(unknown)} not in this run (its nodes: {', '.join(params)})")
+    kills = list(scenario.faults_of(PROCESS_FAULTS))
+    absent = sorted({k.node for k in kills} - set(params))
+    if absent:
+        raise ValueError(f"fault 'kill': {', '.join(absent)} not in this run (its nodes: {', '.join(params)})")
     run_dir.mkdir(parents=True, exist_ok=True)
-    supervisor = Supervisor(work, ros_environment(domain_id))
+    events = []  # (level, text) of deaths and respawns, published on /diagnostics from the loop
+    supervisor = Supervisor(
+        work,
+        ros_environment(domain_id),
+        respawn.nodes,
+        respawn.delay,
+        _respawned,
+        on_event=lambda level, text: events.append((level, text)),
+    )
     if "recorder" in params:
         params["recorder"]["run_config"] = yaml.safe_dump({n: p for n, p in params.items() if n != "recorder"})
 
@@ -77,6 +122,19 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     sim_now = [0.0]
     node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 10)
     start_pub = node.create_publisher(Empty, START.name, START.qos())
+    diagnostics_pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name, DIAGNOSTICS.qos())
+
+    def tell():
+        """Print and publish what the supervisor saw (the bag keeps it)."""
+        while events:
+            level, text = events.pop(0)
+            print(f"dmr: {text}", flush=True)
+            array = DiagnosticArray()
+            array.header.stamp = node.get_clock().now().to_msg()
+            code = {"warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}.get(level, DiagnosticStatus.OK)
+            array.status.append(DiagnosticStatus(level=code, name="launcher: supervisor", message=text, hardware_id=scenario.name))
+            diagnostics_pub.publish(array)
+
     interrupted = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
@@ -94,15 +152,19 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         tty = sys.stdout.isatty()
         while not interrupted.is_set():
             rclpy.spin_once(node, timeout_sec=0.05)
+            elapsed = sim_now[0] if fast else time.monotonic() - t_start
+            for kill in [k for k in kills if elapsed >= k.at]:
+                kills.remove(kill)
+                supervisor.kill(kill.node)
             try:
                 supervisor.check_alive()
+                tell()
             except LaunchError:
                 # let the rest of the graph react as it must (the bridge: 0 V after its timeout), on record
                 grace = time.monotonic() + 1.0
                 while time.monotonic() < grace:
                     rclpy.spin_once(node, timeout_sec=0.05)
                 raise
-            elapsed = sim_now[0] if fast else time.monotonic() - t_start
             if fast and elapsed >= scenario.duration:
                 time.sleep(0.5)  # the last period's messages are on their way to the recorder
             if tty:
@@ -123,7 +185,10 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         rclpy.try_shutdown()
     supervisor.tidy(code)
     if bag and Path(bag).exists():
+        parts = [_respawned("recorder", {"output": bag}, n)["output"] for n in range(1, supervisor.respawns["recorder"] + 1)]
         print(f"dmr: bag {bag}")
+        for part in parts:  # the recorder was respawned: the run goes on in these
+            print(f"dmr: bag (after a recorder respawn) {part}")
         _summary(bag, min(scenario.transient, scenario.duration / 2))
     return code
 
@@ -274,6 +339,8 @@ def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument("--converged-std", type=float, default=StartChecks.converged_std, help="hardware: estimate std of v1 to start, m/s")
     parser.add_argument("--yes", action="store_true", help="hardware: start without asking")
     parser.add_argument("--settle", type=float, default=3.0, help="seconds between a connected graph and the start")
+    parser.add_argument("--respawn", metavar="NODE,...", help="sim, hardware: nodes to start again when they die")
+    parser.add_argument("--respawn-delay", type=float, default=Respawn.delay, help="seconds between a death and the respawn")
 
 
 def main(argv=None) -> int:
@@ -305,7 +372,10 @@ def main(argv=None) -> int:
             hardware = Hardware(args.port, args.baud, args.leader_pose_topic, args.follower_pose_topic)
         checks = StartChecks(args.pose_timeout, args.converged_std, ask=not args.yes)
         record_dir = Path(args.record or "bags")
-        return run(scenario, args.fast, record_dir, not args.no_record, args.domain_id, args.settle, hardware, checks, args.robot)
+        if not args.respawn_delay >= 0:
+            raise ValueError(f"--respawn-delay must be >= 0 s, got {args.respawn_delay}")
+        respawn = Respawn(tuple(n for n in (args.respawn or "").split(",") if n), args.respawn_delay)
+        return run(scenario, args.fast, record_dir, not args.no_record, args.domain_id, args.settle, hardware, checks, args.robot, respawn)
     except (OSError, ValueError, RuntimeError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2

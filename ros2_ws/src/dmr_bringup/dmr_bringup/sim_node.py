@@ -235,6 +235,7 @@ class DMRSim(DMRNode):
             watchdog_stops=getattr(self.emulator, "watchdog_stops", "n/a"),
             frames_lost=getattr(self.emulator, "lost", "n/a"),
             frames_corrupted=getattr(self.emulator, "corrupted", "n/a"),
+            corrupted_frames_applied=getattr(self.emulator, "corrupted_applied", "n/a"),
             unplugged=self.unplugged,
             hitch_angle=f"{hitch:.3f}",
             applied_voltage=str(self.emulator.applied_voltage),

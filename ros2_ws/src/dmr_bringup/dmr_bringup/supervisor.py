@@ -3,6 +3,11 @@ node's name, started in the graph's order (waiting for a node's ready line where
 watched for deaths, stopped in reverse order with SIGINT (the bridge first, so that it sends
 0 V; the recorder last), and the run's working files removed after a clean run. Sim, hardware
 and replay runs share it.
+
+A node marked for respawn (ros2 launch's `respawn` / `respawn_delay`) that dies is started
+again, with the same parameters, `respawn_delay` s later (`respawn_params` may change them: the
+recorder writes a new file); every death and respawn is told to `on_event`. A death of any
+other node ends the run (LaunchError).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import yaml
@@ -77,12 +83,18 @@ def ros_environment(domain_id: int | None) -> dict:
 
 
 class Supervisor:
-    def __init__(self, work: Path, env: dict):
+    def __init__(self, work: Path, env: dict, respawn=(), respawn_delay: float = 1.0, respawn_params=None, on_event=None):
         self.work, self.env = work, env
         self.work.mkdir(parents=True, exist_ok=True)
         self.children: dict[str, Child] = {}
+        self.respawn, self.respawn_delay = set(respawn), respawn_delay
+        self.respawn_params = respawn_params or (lambda name, params, count: params)
+        self.on_event = on_event or (lambda level, text: None)
+        self.respawns: Counter = Counter()
+        self._specs, self._params, self._died = {}, {}, {}
 
     def start(self, spec: NodeSpec, params: dict, ready_timeout: float = 30.0) -> Child:
+        self._specs[spec.name], self._params[spec.name] = spec, params
         file = self.work / f"{spec.name}.yaml"
         file.write_text(yaml.safe_dump({spec.name: {"ros__parameters": params}}))
         child = self.children[spec.name] = Child(spec, file, self.env)
@@ -90,10 +102,29 @@ class Supervisor:
             child.wait_line(spec.ready_line, ready_timeout)
         return child
 
+    def kill(self, name: str):
+        """SIGKILL a node (a fault: the process dies with no chance to clean up)."""
+        child = self.children[name]
+        if child.alive():
+            child.popen.kill()
+            self.on_event("warn", f"fault: node {name} killed (SIGKILL)")
+
     def check_alive(self, during: str = ""):
-        for child in self.children.values():
-            if not child.alive():
-                raise LaunchError(f"node {child.name} died{during} (exit code {child.popen.returncode})")
+        now = time.monotonic()
+        for name, child in list(self.children.items()):
+            if child.alive():
+                continue
+            if name not in self.respawn:
+                raise LaunchError(f"node {name} died{during} (exit code {child.popen.returncode})")
+            if name not in self._died:
+                self._died[name] = now
+                self.on_event("error", f"node {name} died (exit code {child.popen.returncode}); respawning in {self.respawn_delay:g} s")
+            elif now - self._died.get(name, now) >= self.respawn_delay:
+                del self._died[name]
+                self.respawns[name] += 1
+                params = self.respawn_params(name, self._params[name], self.respawns[name])
+                child = self.start(self._specs[name], params)
+                self.on_event("warn", f"node {name} respawned (pid {child.popen.pid}, respawn {self.respawns[name]})")
 
     def stop_all(self):
         for child in reversed(list(self.children.values())):

@@ -34,15 +34,21 @@ class ResumeRamp:
     """The torque after a stop: while control is off (the estimator lost the robots, an input
     was stale) the torque is zero; when it resumes, the law's torque is scaled from 0 to 1 over
     `duration` s, so that the error that grew meanwhile does not come back as one command jump.
-    The first start is not ramped (the run starts with the robots on the reference)."""
+    The first start is not ramped (the run starts with the robots on the reference). A gap of
+    more than `max_gap` s between calls (no inputs came: the estimator died) is a stop too."""
 
-    def __init__(self, duration: float = RESUME_RAMP):
-        self.duration = duration
+    def __init__(self, duration: float = RESUME_RAMP, max_gap: float = math.inf):
+        self.duration, self.max_gap = duration, max_gap
         self._controlled = False  # has it ever controlled
         self._stopped = False
         self._resumed_at = None
+        self._last = None
 
     def __call__(self, t: float, tau, active: bool) -> tuple:
+        gap = self._last is not None and t - self._last > self.max_gap
+        self._last = t
+        if gap and self._controlled:
+            self._stopped, self._resumed_at = True, None
         if not active:
             self._stopped = self._controlled
             self._resumed_at = None

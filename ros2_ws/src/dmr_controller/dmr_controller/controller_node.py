@@ -58,7 +58,7 @@ class ControllerNode(DMRNode):
             exact=cfg["sync_stamps"],
             timeouts={"poses": timeout, "reference": timeout},
         )
-        self.ramp = ResumeRamp(cfg["resume_ramp"])
+        self.ramp = ResumeRamp(cfg["resume_ramp"], max_gap=1.5 * self.dt)
         self.steps = 0
         self.zero_reason = "no estimate yet"
         self._last_estimate = None

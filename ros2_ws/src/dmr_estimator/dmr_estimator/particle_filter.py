@@ -86,6 +86,7 @@ class PFConfig:
     ride_through: float = 0.3  # s a body may go unseen (occluded, gated out) on the prediction alone
     reacquire_frames: int = 3  # consecutive rejected poses that agree with each other: a new track there
     converged_std_v: float = 0.05  # m/s: after a loss, tracking resumes once the std of v1 is below this
+    converge_first: bool = False  # the first track waits for that too (a respawned estimator: the robots are moving)
 
     def __post_init__(self):
         if not (isinstance(self.particles, int) and self.particles >= 2):
@@ -252,7 +253,8 @@ class ParticleFilter:
                 return self._reject("pose at jack-knife", t)
             if self.initialised:
                 self.stats["reinitialised: gap"] += 1
-            self._lost = self.initialised  # the first start is the launcher's to gate; after a gap, re-converge
+            # the first start is the launcher's to gate (unless converge_first); after a gap, re-converge
+            self._lost = self.initialised or self.config.converge_first
             self._start_track(t, pose, measured)
             return self._finish(t, accepted=True)
         used = seen

@@ -182,6 +182,7 @@ class RobotEmulator:
         self._delayed = []  # (due, frame) under link latency
         self.lost = 0
         self.corrupted = 0
+        self.corrupted_applied = 0
         self.api_mode = api_mode
         self.address64 = address64
         self.watchdog = watchdog
@@ -244,8 +245,10 @@ class RobotEmulator:
             raw[position // 8] ^= 1 << (position % 8)
         self.corrupted += 1
         frames = P.FrameParser(self.api_mode).feed(bytes(raw))
+        applied = self.commands
         for spoiled in frames:
             self._handle(spoiled)
+        self.corrupted_applied += self.commands - applied  # must stay 0: the test of the checks
         self._emit({"t": now, "corrupted": True, "passed": len(frames)})
 
     def _handle(self, frame: P.Frame):

@@ -1,0 +1,21 @@
+"""Graph runs that several test files compare against, run once per session."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))  # --import-mode=importlib: the tests' own helpers by name
+from graph_run import launch  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def fast_runs(tmp_path_factory):
+    """Two lockstep runs of the same scenario and seed."""
+    out = []
+    for i in range(2):
+        d = tmp_path_factory.mktemp(f"fast{i}")
+        result, bags = launch(d, "--fast", "--duration", "20", domain_offset=i)
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+        out.append((result, bags[0]))
+    return out

@@ -1,0 +1,43 @@
+"""Running the whole graph from a test: `./dmr launch sim` as a child process on a domain of the
+test session's own, and finding its node processes."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+DOMAIN = 10 + os.getpid() % 80  # this session's own graph; each launch below adds to it
+
+
+def launch_cmd(tmp_path, domain_offset, *args):
+    return [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--record", str(tmp_path), "--domain-id",
+            str(DOMAIN + domain_offset), *args]  # fmt: skip
+
+
+def launch(tmp_path, *args, domain_offset=0, timeout=240):
+    result = subprocess.run(launch_cmd(tmp_path, domain_offset, *args), capture_output=True, text=True, timeout=timeout)
+    return result, sorted(Path(tmp_path).glob("*.mcap"))
+
+
+def descendant(root: int, module: str) -> int:
+    """The pid of the process below `root` (our own launch) running `python -m module`; never a
+    process of another run on the same machine."""
+    parents, cmdlines = {}, {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                cmdlines[int(entry.name)] = (entry / "cmdline").read_bytes().split(b"\0")
+            except (OSError, IndexError, ValueError):  # gone meanwhile
+                continue
+
+    def below(pid):
+        while pid in parents:
+            pid = parents[pid]
+            if pid == root:
+                return True
+        return False
+
+    found = [p for p, cmd in cmdlines.items() if module.encode() in cmd and below(p)]
+    assert len(found) == 1, (module, found)
+    return found[0]

@@ -1,0 +1,157 @@
+"""The safety contract (README, "Faults"), line by line, on the whole graph: faults injected
+where they happen (vicon_sim, dmr_sim's plant and link, the launcher's kill), real processes,
+real topics, a real pty.
+
+One lockstep run holds the mocap and link faults, at times apart, against the clean lockstep
+run of the same scenario and seed (tests/test_graph.py's fixture: every period before the first
+fault is byte-identical). One real-time run holds an unplugged port and a killed estimator.
+"""
+
+import numpy as np
+import pytest
+import yaml
+from dmr_common.topics import DIAGNOSTICS, LEADER_POSE, TRACKED_POSES, TRUTH_LEADER, WHEEL_VOLTAGE
+from graph_run import launch
+
+from dmr_bringup.analysis import load, series
+from dmr_bringup.scenario import load_scenario
+
+LINK = (10.5, 14.5)  # packet loss and corruption, 30 % each
+OUTLIER = 15.0  # one leader frame 0.3 m off, heading flipped
+SHORT = (16.0, 0.3)  # leader occluded for ride_through: bridged
+LONG = (17.5, 1.0)  # follower occluded for 1 s: stop, then resume
+FAULTS = [
+    {"type": "packet_loss", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
+    {"type": "corruption", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
+    {"type": "outlier", "at": OUTLIER, "offset": 0.3, "flip_heading": True},
+    {"type": "occlusion", "at": SHORT[0], "duration": SHORT[1], "body": "leader"},
+    {"type": "occlusion", "at": LONG[0], "duration": LONG[1], "body": "follower"},
+]
+
+
+def scenario_file(tmp_path, faults, **changes):
+    data = {**load_scenario("trial1_sinusoid").to_dict(), "duration": 20.0, **changes, "faults": faults}
+    path = tmp_path / "faulty.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def diagnostics(msgs, name):
+    """[(stamp, {key: value}, message)] of one status name."""
+    out = []
+    for t, array in msgs.get(DIAGNOSTICS.name, []):
+        for s in array.status:
+            if s.name.startswith(name):
+                out.append((t, {kv.key: kv.value for kv in s.values}, s.message))
+    return out
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    d = tmp_path_factory.mktemp("faulty")
+    result, bags = launch(d, scenario_file(d, FAULTS), "--fast", domain_offset=40)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return bags[0]
+
+
+def voltage_steps(s):
+    u = np.stack([s["u_r"], s["u_l"]])
+    return s["t"][1:], np.abs(np.diff(u, axis=1)).sum(axis=0)
+
+
+def window(s, lo, hi):
+    return (s["t"] >= lo - 1e-6) & (s["t"] < hi - 1e-6)
+
+
+def e_rms(s, mask):
+    return float(np.sqrt(np.mean((s["x"] - s["x_d"])[mask] ** 2 + (s["y"] - s["y_d"])[mask] ** 2)))
+
+
+def test_before_the_first_fault_the_run_is_the_clean_run(faulty, fast_runs):
+    clean = series(fast_runs[0][1])
+    s = series(faulty)
+    before = window(s, 0.0, LINK[0])
+    assert before.sum() >= 100 and np.array_equal(s["u_r"][before], clean["u_r"][before])
+
+
+def test_packet_loss_and_corruption_cost_at_most_twice_the_clean_tracking_error(faulty, fast_runs):
+    clean, s = series(fast_runs[0][1]), series(faulty)
+    during = window(s, LINK[0], LINK[1] + 0.5)
+    assert e_rms(s, during) <= 2.0 * e_rms(clean, during) + 0.002, (e_rms(s, during), e_rms(clean, during))
+    sim = diagnostics(load(faulty), "dmr_sim")[-1][1]
+    assert int(sim["frames_lost"]) > 5 and int(sim["frames_corrupted"]) > 5
+    assert sim["corrupted_frames_applied"] == "0"  # a corrupted frame never applies a voltage
+
+
+def test_an_outlier_frame_never_reaches_the_torque(faulty, fast_runs):
+    msgs = load(faulty)
+    raw = dict(msgs[LEADER_POSE.name])
+    tracked = dict(msgs[TRACKED_POSES.name])
+    truth = dict(msgs[TRUTH_LEADER.name])
+    at = min(t for t in raw if t >= OUTLIER - 1e-6)
+    off = np.hypot(raw[at].pose.position.x - truth[at].pose.pose.position.x, raw[at].pose.position.y - truth[at].pose.pose.position.y)
+    used = tracked[at].poses[0].position
+    assert off > 0.25 and np.hypot(used.x - truth[at].pose.pose.position.x, used.y - truth[at].pose.pose.position.y) < 0.02
+    s, clean = series(faulty), series(fast_runs[0][1])
+    t, steps = voltage_steps(s)
+    ordinary = voltage_steps(clean)[1][(t >= 10.5) & (t < 20)].max()
+    near = (t >= OUTLIER) & (t < OUTLIER + 0.5)
+    assert steps[near].max() <= ordinary, (steps[near], ordinary)
+
+
+def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(faulty, fast_runs):
+    msgs = load(faulty)
+    tracked = dict(msgs[TRACKED_POSES.name])
+    s = series(faulty)
+    short = [t for t in tracked if SHORT[0] - 1e-6 <= t < SHORT[0] + SHORT[1] - 1e-6]
+    assert len(short) == 3 and all(len(tracked[t].poses) == 2 for t in short)
+    u = np.abs(s["u_r"]) + np.abs(s["u_l"])
+    assert np.all(u[window(s, SHORT[0], SHORT[0] + SHORT[1])] > 0)
+    # the long one: tracking until ride_through (0.3 s), 0 V within one period of it, back after
+    limit = LONG[0] + 0.3
+    stopped = window(s, limit + 0.1, LONG[0] + LONG[1])
+    assert np.all(u[window(s, LONG[0], limit)] > 0) and np.all(u[stopped] == 0)
+    back = window(s, LONG[0] + LONG[1], 20.0)
+    assert np.all(u[back][-5:] > 0), u[back]
+    t, steps = voltage_steps(s)
+    ordinary = voltage_steps(series(fast_runs[0][1]))[1][(t >= 10.5) & (t < 20)].max()
+    assert steps[t >= LONG[0] + LONG[1]].max() <= ordinary  # no command jump when it resumes
+
+
+@pytest.fixture(scope="module")
+def realtime(tmp_path_factory):
+    d = tmp_path_factory.mktemp("realtime_faults")
+    faults = [{"type": "unplug", "at": 4.0, "duration": 1.5}, {"type": "kill", "at": 8.0, "node": "estimator"}]
+    result, bags = launch(d, scenario_file(d, faults, duration=19.0), "--respawn", "estimator", domain_offset=41)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result, bags[0]
+
+
+def test_unplug_stops_the_robot_and_the_bridge_reconnects(realtime):
+    _, bag = realtime
+    msgs = load(bag)
+    sim = diagnostics(msgs, "dmr_sim")
+    assert any(d["unplugged"] == "True" for _, d, _ in sim)
+    assert int(sim[-1][1]["watchdog_stops"]) >= 1  # the robot stopped itself: no valid frame for 0.5 s
+    assert int(diagnostics(msgs, "xbee_bridge")[-1][1]["reconnects"]) >= 1
+    s = series(bag)
+    assert e_rms(s, window(s, 6.5, 8.0)) < 0.05  # tracking again
+
+
+def test_a_killed_estimator_stops_the_robot_and_comes_back(realtime):
+    result, bag = realtime
+    msgs = load(bag)
+    events = diagnostics(msgs, "launcher: supervisor")
+    assert [m.split(" (")[0] for _, _, m in events] == ["fault: node estimator killed", "node estimator died", "node estimator respawned"]
+    killed = events[0][0]
+    after = [(t, m) for t, m in msgs[WHEEL_VOLTAGE.name] if t > killed]
+    first_zero = next(t for t, m in after if not any(m.effort))
+    assert first_zero - killed <= 0.5  # 0 V at the robot within 0.5 s
+    truth = [t for t, _ in msgs[TRUTH_LEADER.name] if killed - 1 < t < killed + 2]
+    assert np.max(np.diff(truth)) < 0.1  # the recorder kept the other topics meanwhile
+    s = series(bag)
+    late = window(s, 17.0, 19.0)  # a respawn takes its delay (1 s), a process start, a re-convergence: ~6 s here
+    assert np.all(np.abs(s["u_r"][late]) + np.abs(s["u_l"][late]) > 0)
+    error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])  # grown while the robots stood, then caught up
+    assert error[window(s, 18.5, 19.0)].mean() < 0.5 * error[window(s, 8.0, 17.0)].max()
+    assert "node estimator respawned" in result.stdout
