@@ -13,6 +13,7 @@ BENCHMARKS = {
     "dynamics": REPO / "ros2_ws/src/dmr_dynamics/benchmarks/bench_dynamics.py",
     "controller": REPO / "ros2_ws/src/dmr_controller/benchmarks/bench_controller.py",
     "estimator": REPO / "ros2_ws/src/dmr_estimator/benchmarks/bench_estimator.py",
+    "faults": REPO / "ros2_ws/src/dmr_bringup/benchmarks/bench_faults.py",
     "graph": REPO / "ros2_ws/src/dmr_bringup/benchmarks/bench_graph.py",
     "sweep": REPO / "ros2_ws/src/dmr_bringup/benchmarks/bench_sweep.py",
 }

@@ -74,6 +74,7 @@ SERIES = (
     "tau_l",
     "u_r",
     "u_l",
+    "unseen",  # bodies the mocap did not report this period (faults): 0, 1 or 2
 )
 
 
@@ -186,6 +187,7 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
             tau[1],
             vr,
             vl,
+            (leader is None) + (follower is None),
         )
         for key, value in zip(SERIES, row):
             rec[key][k] = value

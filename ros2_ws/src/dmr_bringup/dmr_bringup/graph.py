@@ -104,7 +104,7 @@ NODES = (
         "xbee_bridge",
         "dmr_xbee_bridge.bridge_node",
         (WHEEL_VOLTAGE, DIAGNOSTICS),
-        (WHEEL_TORQUE, VELOCITY_ESTIMATE),
+        (WHEEL_TORQUE,),
     ),
 )
 BY_NAME = {n.name: n for n in NODES}

@@ -10,8 +10,10 @@ truth is published at `publish_rate_hz`, as a robot in a motion-capture room wou
 
 Lockstep (the launcher's --fast): time is simulated. Per control period T = 1/control_rate_hz,
 dmr_sim publishes /clock and the truth for t_k, waits for the command frame that the graph sends
-in answer, then integrates the plant over T with it and moves on: as fast as the graph can go,
-and the same inputs give the same run. Before the first period it waits for /dmr/start.
+in answer (its sequence number is k mod 256: a late answer to an earlier period, after a node
+restarted, is applied as the robot would but does not end the wait), then integrates the plant
+over T with it and moves on: as fast as the graph can go, and the same inputs give the same run.
+Before the first period it waits for /dmr/start.
 
 Faults (`faults`: a JSON list of the scenario's robot and link faults, times from /dmr/start):
 the plant's (wheel_slip, stall, battery_sag, push) and the link's, which the emulator applies to
@@ -84,6 +86,7 @@ class DMRSim(DMRNode):
         self.unplugged = False
 
         self.frames = 0
+        self._sequences, self._spoiled = set(), 0  # what reached the robot in this lockstep period
         if cfg["firmware_elf"]:  # the real firmware in simavr drives the motors
             if faults:
                 raise ParameterError("parameter 'faults': the firmware robot runs without injected faults (use the emulator)")
@@ -123,8 +126,11 @@ class DMRSim(DMRNode):
             self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_truth)
 
     def _on_frame(self, event):
-        if "seq" in event or event.get("lost") or event.get("corrupted") or event.get("delayed"):
-            self.frames += 1  # every frame that reached the robot answers its period, spoiled or not
+        if "seq" in event:
+            self.frames += 1
+            self._sequences.add(event["seq"])
+        elif event.get("lost") or event.get("corrupted") or event.get("delayed"):
+            self._spoiled += 1  # a frame reached the robot, spoiled or late: it answers its period
 
     def _on_start(self, _msg):
         if not self.started:
@@ -182,11 +188,17 @@ class DMRSim(DMRNode):
         t = self.tick * self.period
         if 0 < self.cfg["end_time"] < t - 1e-9:
             return  # the run is over: hold, so that every run records the same periods
-        frames_before = self.frames
+        self._sequences.clear()
+        spoiled_before = self._spoiled
+        answer = P.lockstep_sequence(t, self.cfg["control_rate_hz"])
+
+        def answered():
+            return answer in self._sequences or self._spoiled > spoiled_before or self.unplugged
+
         self._publish_clock(t)
         self._publish_truth(t)
         deadline = time.monotonic() + self.cfg["frame_timeout"]
-        while self.frames == frames_before and not self.unplugged:
+        while not answered():
             self._poll(0.005)
             if time.monotonic() > deadline:
                 self.get_logger().error(
@@ -195,8 +207,7 @@ class DMRSim(DMRNode):
                 )
                 break
         self._poll()  # the watchdog at this period's time (the robot's own, while unplugged)
-        answered = self.frames > frames_before or self.unplugged
-        voltage = self.emulator.applied_voltage if answered else (0.0, 0.0)
+        voltage = self.emulator.applied_voltage if answered() else (0.0, 0.0)
         self._advance(self.period, voltage)
         self.tick += 1
 

@@ -143,7 +143,20 @@ class DMRNode(Node):
 
     def subscribe(self, topic: Topic, callback, name: str | None = None):
         """Subscribe `topic` (under `name` when remapped by a parameter)."""
-        return self.create_subscription(topic.msg_class, name or topic.name, callback, topic.qos())
+        subscription = self.create_subscription(topic.msg_class, name or topic.name, callback, topic.qos())
+        self._inputs = [*getattr(self, "_inputs", []), subscription]
+        return subscription
+
+    def inputs_matched(self) -> bool:
+        """Every subscription has a publisher matched (once true, it stays true). A node that
+        acts on several inputs waits for this: after a respawn its subscriptions match one by one,
+        and a step with one input not yet heard would act on a guess (0 V applied, say)."""
+        if not getattr(self, "_matched", False):
+            self._matched = not self.unmatched_inputs()
+        return self._matched
+
+    def unmatched_inputs(self) -> list[str]:
+        return [s.topic_name for s in getattr(self, "_inputs", []) if s.get_publisher_count() == 0]
 
     def now(self) -> float:
         """The node clock in seconds (simulated time when use_sim_time is on)."""

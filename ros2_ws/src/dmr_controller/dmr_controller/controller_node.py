@@ -9,8 +9,9 @@ error on /diagnostics, never a guess; when control resumes the torque ramps in o
 `resume_ramp` s (base.ResumeRamp). With `sync_stamps` (lockstep simulation) a step waits for the
 poses and reference of the estimate's own stamp.
 
-The torque message (sensor_msgs/JointState, `right_wheel`, `left_wheel`, effort in N m) carries
-the stamp of the measurement it answers.
+The torque message (sensor_msgs/JointState, `right_wheel`, `left_wheel`: effort in N m, and
+velocity: the wheel speeds in rad/s of the velocity estimate the torque was computed at, which
+the bridge's back-EMF compensation uses) carries the stamp of the measurement it answers.
 """
 
 from __future__ import annotations
@@ -98,6 +99,9 @@ class ControllerNode(DMRNode):
             except (ValueError, JackknifeError, ZeroDivisionError) as exc:
                 tau, reason = (0.0, 0.0), f"cannot compute: {exc}"
         tau = self.ramp(t, tau, active=not reason)
+        v, w = estimate.twist.twist.linear.x, estimate.twist.twist.angular.z
+        p = self.law.model.params
+        speeds = [(v + p.b * w) / p.r, (v - p.b * w) / p.r] if math.isfinite(v) and math.isfinite(w) else [0.0, 0.0]
         if reason:
             self.zero_reason = reason
             self.get_logger().warn(f"zero torque: {reason}", throttle_duration_sec=2.0)
@@ -108,6 +112,7 @@ class ControllerNode(DMRNode):
         msg.header.stamp = estimate.header.stamp
         msg.name = list(WHEELS)
         msg.effort = list(tau)
+        msg.velocity = speeds
         self.pub.publish(msg)
 
     def diagnostics(self):

@@ -78,6 +78,9 @@ class EstimatorNode(DMRNode):
             self.create_timer(0.5 / cfg["rate_hz"], self._on_silence)
 
     def _on(self, name, msg):
+        if not self.inputs_matched():  # a respawn: until every input is heard (the voltage above all), no step on a guess
+            self.get_logger().warn(f"waiting for a publisher on {', '.join(self.unmatched_inputs())}", throttle_duration_sec=2.0)
+            return
         self._latest[name] = msg
         for step in self.sync.add(name, stamp_seconds(msg.header.stamp), msg):
             t = step.stamp

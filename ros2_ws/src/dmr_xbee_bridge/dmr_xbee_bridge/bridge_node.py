@@ -1,10 +1,12 @@
 """`xbee_bridge`: wheel torques from the controller -> wheel voltages over the XBee link.
 
 Subscribes /dmr/wheel_torque_cmd (sensor_msgs/JointState, effort in N m for `right_wheel`,
-`left_wheel`) and /dmr/velocity_estimate (for back-EMF compensation); publishes what it sent on
-/dmr/wheel_voltage_cmd (effort in V) and link health on /diagnostics. When it sends and what it
-may command (0 V when in doubt) is command_policy.CommandPolicy; with `sync_stamps` (lockstep
-simulation) a command waits for the velocity estimate of its own stamp. At shutdown it sends
+`left_wheel`, and velocity: the wheel speeds in rad/s the torques were computed at, for back-EMF
+compensation; without them none); publishes what it sent on /dmr/wheel_voltage_cmd (effort in V)
+and link health on /diagnostics. When it sends and what it may command (0 V when in doubt) is
+command_policy.CommandPolicy. With `sync_stamps` (lockstep simulation) every command goes out at
+once, and its frame's sequence number is the index of the period it answers (mod 256), so that
+dmr_sim knows which period a frame belongs to even when a node restarted and answers came late. At shutdown it sends
 zero frames before closing.
 """
 
@@ -12,10 +14,9 @@ from __future__ import annotations
 
 import math
 
-from dmr_common.conversions import seconds_to_stamp, stamp_seconds
+from dmr_common.conversions import stamp_seconds
 from dmr_common.node import ERROR, OK, WARN, DMRNode, Param, non_negative, one_of, positive, status
-from dmr_common.stamp_sync import StampSync
-from dmr_common.topics import VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE, WHEELS
+from dmr_common.topics import WHEEL_TORQUE, WHEEL_VOLTAGE, WHEELS
 from sensor_msgs.msg import JointState
 
 from dmr_dynamics.model import DMRParams
@@ -42,7 +43,6 @@ class XBeeBridge(DMRNode):
         Param("baud", 57600, "serial baud rate", positive, "> 0"),
         Param("rate_hz", 10.0, "command rate on the link (keep-alive when the controller is quiet)", positive, "> 0"),
         Param("command_timeout", 0.3, "seconds without a fresh torque command before sending 0 V", positive, "> 0"),
-        Param("estimate_timeout", 0.5, "seconds after which the velocity estimate is not used for back-EMF", positive, "> 0"),
         Param("api_mode", "2", "XBee API mode: 1, 2 (escaped) or transparent", one_of(*P.API_MODES), "1, 2 or transparent", str),
         Param("dest_address", hex(P.DEFAULT_LEADER_ADDRESS), "64-bit XBee address of the leader robot", _address, "an integer < 2^64", str),
         Param("request_status", True, "ask the radio for 0x8B Transmit Status frames (API modes)"),
@@ -52,10 +52,10 @@ class XBeeBridge(DMRNode):
         Param("half_track", _ROBOT.b, "half the wheel separation b, m", positive, "> 0"),
         Param("voltage_limit", _ROBOT.voltage_limit, "wheel voltages are clamped to +-this, V", positive, "> 0"),
         Param("max_torque", 1.0, "a torque command beyond +-this (N m) is rejected as out of range", positive, "> 0"),
-        Param("back_emf_compensation", True, "add c * omega_wheel / a from the velocity estimate"),
+        Param("back_emf_compensation", True, "add c * omega_wheel / a at the wheel speeds the torque command carries"),
         Param("write_timeout", 0.05, "seconds a serial write may block", positive, "> 0"),
         Param("keepalive", True, "repeat the command at rate_hz when the controller is quiet (off in lockstep simulation)"),
-        Param("sync_stamps", False, "lockstep simulation: use the velocity estimate of the torque command's own stamp"),
+        Param("sync_stamps", False, "lockstep simulation: send every command at once, its frame numbered by its period"),
     ]
 
     def __init__(self):
@@ -74,10 +74,8 @@ class XBeeBridge(DMRNode):
         )
         self.parser = P.FrameParser(cfg["api_mode"])
         self.period = 1.0 / cfg["rate_hz"]
-        self.policy = CommandPolicy(self.period, cfg["command_timeout"], cfg["estimate_timeout"])
+        self.policy = CommandPolicy(self.period, cfg["command_timeout"])
         self.link = SerialLink(cfg["port"], cfg["baud"], cfg["write_timeout"], log=self._log_link)
-        # lockstep: the torque of stamp t goes out with the estimate of stamp t
-        self.sync = StampSync("torque", ("estimate",) if cfg["back_emf_compensation"] else (), exact=True)
         self.frames_sent = 0
         self.zero_frames = 0
         self.rejected_commands = 0
@@ -87,7 +85,6 @@ class XBeeBridge(DMRNode):
 
         self.voltage_pub = self.publisher(WHEEL_VOLTAGE)
         self.subscribe(WHEEL_TORQUE, self._on_torque)
-        self.subscribe(VELOCITY_ESTIMATE, self._on_velocity)
         if cfg["keepalive"]:
             self.create_timer(self.period, self._on_keepalive)
         self.create_timer(0.02, self._read_link)
@@ -96,43 +93,25 @@ class XBeeBridge(DMRNode):
 
     # ------------------------------------------------------------------ inputs
     def _on_torque(self, msg: JointState):
-        now = self.now()
-        send_now = self.policy.on_command(now, self._parse_torque(msg))
-        if self.cfg["sync_stamps"]:
-            self._send_steps(self.sync.add("torque", stamp_seconds(msg.header.stamp), msg))
-        elif send_now:
+        send_now = self.policy.on_command(self.now(), self._parse_torque(msg))
+        if send_now or self.cfg["sync_stamps"]:  # lockstep: each command answers its own period
             self._send(stamp=msg.header.stamp)
-
-    def _on_velocity(self, msg):
-        v, w = msg.twist.twist.linear.x, msg.twist.twist.angular.z
-        if not (math.isfinite(v) and math.isfinite(w)):
-            return
-        if self.cfg["sync_stamps"]:
-            self._send_steps(self.sync.add("estimate", stamp_seconds(msg.header.stamp), (v, w)))
-        else:
-            self.policy.on_estimate(self.now(), v, w)
-
-    def _send_steps(self, steps):
-        for step in steps:
-            estimate = step.inputs.get("estimate")
-            if estimate is not None:
-                self.policy.on_estimate(self.now(), *estimate)
-            self._send(stamp=seconds_to_stamp(step.stamp))
 
     def _parse_torque(self, msg: JointState):
         try:
-            if msg.name:
-                index = [list(msg.name).index(w) for w in WHEELS]
-                tau = tuple(float(msg.effort[i]) for i in index)
-            else:
-                tau = (float(msg.effort[0]), float(msg.effort[1]))
+            index = [list(msg.name).index(w) for w in WHEELS] if msg.name else [0, 1]
+            tau = tuple(float(msg.effort[i]) for i in index)
+            speeds = tuple(float(msg.velocity[i]) for i in index) if len(msg.velocity) else (0.0, 0.0)
         except (ValueError, IndexError):
-            return self._reject(f"torque command needs efforts for {WHEELS}, got names={list(msg.name)} effort={list(msg.effort)}")
-        if not all(math.isfinite(t) for t in tau):
-            return self._reject(f"non-finite torque command {tau}")
+            return self._reject(
+                f"torque command needs efforts (and velocities, if any) for {WHEELS}, "
+                f"got names={list(msg.name)} effort={list(msg.effort)} velocity={list(msg.velocity)}"
+            )
+        if not all(math.isfinite(t) for t in (*tau, *speeds)):
+            return self._reject(f"non-finite torque command {tau} at wheel speeds {speeds}")
         if any(abs(t) > self.cfg["max_torque"] for t in tau):
             return self._reject(f"torque command {tau} beyond max_torque {self.cfg['max_torque']} N m")
-        return tau
+        return tau, speeds
 
     def _reject(self, reason: str):
         self.rejected_commands += 1
@@ -146,8 +125,8 @@ class XBeeBridge(DMRNode):
         out = self.policy.output(now)
         if out is None:
             return 0.0, 0.0, False
-        (tau_r, tau_l), (v, w) = out
-        vr, vl, clamped = self.motor.voltages(tau_r, tau_l, v, w)
+        (tau_r, tau_l), (omega_r, omega_l) = out
+        vr, vl, clamped = self.motor.voltages_at(tau_r, tau_l, omega_r, omega_l)
         self.clamped += clamped
         return vr, vl, True
 
@@ -159,7 +138,10 @@ class XBeeBridge(DMRNode):
         self._write(*self._voltages(self.now()), stamp=stamp)
 
     def _write(self, vr: float, vl: float, enabled: bool, stamp=None) -> bool:
-        raw, command, _ = self.encoder.encode(vr, vl, enabled)
+        sequence = None
+        if self.cfg["sync_stamps"] and stamp is not None:
+            sequence = P.lockstep_sequence(stamp_seconds(stamp), self.cfg["rate_hz"])
+        raw, command, _ = self.encoder.encode(vr, vl, enabled, sequence)
         if not self.link.write(raw):
             return False
         self.policy.sent(self.now())

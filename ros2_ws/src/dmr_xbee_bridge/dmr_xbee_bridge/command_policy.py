@@ -10,8 +10,8 @@ command would double the rate or delay the command by a period.
 Safety: no command yet, a rejected command (NaN, out of range, missing wheel), a command older
 than `command_timeout`, or a torque of exactly (0, 0) (the controller's "stop": it cannot
 compute) means motors off at 0 V, never a guess; zero torque through back-EMF compensation
-would let the robot coast. A velocity estimate older than `estimate_timeout` is not used for
-back-EMF compensation.
+would let the robot coast. A command is its torques and the wheel speeds they were computed at
+(for back-EMF compensation), so that no second input has to be matched with it.
 """
 
 from __future__ import annotations
@@ -20,22 +20,18 @@ import math
 
 
 class CommandPolicy:
-    def __init__(self, period: float, command_timeout: float, estimate_timeout: float):
-        self.period, self.command_timeout, self.estimate_timeout = period, command_timeout, estimate_timeout
-        self.torque = None  # (tau_R, tau_L) of the latest command, None if it was rejected
+    def __init__(self, period: float, command_timeout: float):
+        self.period, self.command_timeout = period, command_timeout
+        self.command = None  # ((tau_R, tau_L), (omega_R, omega_L)) of the latest command, None if it was rejected
         self.torque_time = None  # when the latest command (valid or not) arrived
-        self.velocity = (0.0, 0.0)
-        self.velocity_time = None
         self.last_send = -math.inf
         self.reason = "no command yet"  # why the motors are off, when they are
 
-    def on_command(self, now: float, torque) -> bool:
-        """A torque command (None: rejected) arrived; True when it should go out now."""
-        self.torque, self.torque_time = torque, now
+    def on_command(self, now: float, command) -> bool:
+        """A command ((tau_R, tau_L), (omega_R, omega_L)) arrived (None: rejected); True when it
+        should go out now."""
+        self.command, self.torque_time = command, now
         return now - self.last_send >= 0.5 * self.period
-
-    def on_estimate(self, now: float, v: float, w: float):
-        self.velocity, self.velocity_time = (v, w), now
 
     def on_keepalive(self, now: float) -> bool:
         """The keep-alive timer fired; True when a frame should go out."""
@@ -50,14 +46,13 @@ class CommandPolicy:
         return math.inf if self.torque_time is None else now - self.torque_time
 
     def output(self, now: float):
-        """(torque, (v1, w1)) to turn into voltages, or None: motors off (self.reason says why)."""
-        if self.torque is None or self.torque_time is None:
+        """(torque, wheel speeds) to turn into voltages, or None: motors off (self.reason says why)."""
+        if self.command is None or self.torque_time is None:
             return None  # the reason was set when the command was rejected
         if now - self.torque_time > self.command_timeout:
             self.reason = f"torque command older than {self.command_timeout} s"
             return None
-        if self.torque == (0.0, 0.0):
+        if tuple(self.command[0]) == (0.0, 0.0):
             self.reason = "the controller commands a stop (zero torque)"
             return None
-        fresh = self.velocity_time is not None and now - self.velocity_time <= self.estimate_timeout
-        return self.torque, self.velocity if fresh else (0.0, 0.0)
+        return self.command

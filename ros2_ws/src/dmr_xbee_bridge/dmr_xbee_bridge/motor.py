@@ -2,7 +2,7 @@
 
 Per wheel the motor gives tau = a V - c omega_wheel (dmr_dynamics.model.motor_dynamics), so the voltage that
 produces a wanted torque is V = (tau + c omega_wheel) / a, with omega_wheel = (v1 +- b w1) / r
-taken from the latest velocity estimate (back-EMF compensation; switchable). The result is
+the wheel speeds the torque was computed at (back-EMF compensation; switchable). The result is
 clamped to +-voltage_limit.
 """
 
@@ -36,16 +36,25 @@ class MotorMap:
         if not (math.isfinite(self.motor_damping) and self.motor_damping >= 0):
             raise ValueError(f"motor_damping must be a finite number >= 0, got {self.motor_damping!r}")
 
+    def wheel_speeds(self, v1: float, w1: float) -> tuple[float, float]:
+        """(omega_R, omega_L), rad/s, of the leader's (v1, w1)."""
+        return (v1 + self.half_track * w1) / self.wheel_radius, (v1 - self.half_track * w1) / self.wheel_radius
+
     def voltages(self, tau_right: float, tau_left: float, v1: float = 0.0, w1: float = 0.0):
-        """(V_R, V_L, clamped): the voltages for the torques; clamped is True if either hit the limit.
+        """(V_R, V_L, clamped) for the torques at the leader's (v1, w1); see voltages_at."""
+        return self.voltages_at(tau_right, tau_left, *self.wheel_speeds(v1, w1))
+
+    def voltages_at(self, tau_right: float, tau_left: float, omega_right: float = 0.0, omega_left: float = 0.0):
+        """(V_R, V_L, clamped): the voltages for the torques at these wheel speeds; clamped is True
+        if either hit the limit.
 
         Finite input is assumed; the bridge rejects NaN or infinite commands before calling this.
         """
         vr, vl = tau_right / self.motor_gain, tau_left / self.motor_gain
         if self.back_emf_compensation:
-            k = self.motor_damping / (self.motor_gain * self.wheel_radius)
-            vr += k * (v1 + self.half_track * w1)
-            vl += k * (v1 - self.half_track * w1)
+            k = self.motor_damping / self.motor_gain
+            vr += k * omega_right
+            vl += k * omega_left
         lim = self.voltage_limit
         clamped = abs(vr) > lim or abs(vl) > lim
         return max(-lim, min(lim, vr)), max(-lim, min(lim, vl)), clamped

@@ -289,6 +289,12 @@ class FrameParser:
             self._pos = 0
 
 
+def lockstep_sequence(t: float, rate_hz: float) -> int:
+    """The sequence number of the frame answering the lockstep period at time t: its index mod
+    256 (simulation only; on a real link the sequence just counts frames)."""
+    return round(t * rate_hz) & 0xFF
+
+
 class LinkEncoder:
     """Turns wheel voltages into bytes for the configured link mode."""
 
@@ -301,8 +307,12 @@ class LinkEncoder:
         self.sequence = 0
         self._frame_id = 0
 
-    def encode(self, u_right: float, u_left: float, enabled: bool = True) -> tuple[bytes, Command, int]:
-        """Bytes to write, the command they carry, and the frame id (0 when none is asked)."""
+    def encode(self, u_right: float, u_left: float, enabled: bool = True, sequence: int | None = None) -> tuple[bytes, Command, int]:
+        """Bytes to write, the command they carry, and the frame id (0 when none is asked).
+        `sequence`: this frame's sequence number instead of the running count (lockstep: the
+        period it answers)."""
+        if sequence is not None:
+            self.sequence = sequence & 0xFF
         command = Command(self.sequence, enabled, u_right, u_left)
         self.sequence = (self.sequence + 1) & 0xFF
         payload = command.encode()

@@ -27,16 +27,16 @@ def commands(path):
 class TorqueStream:
     """Publishes a torque command at `rate` Hz from a thread until stopped."""
 
-    def __init__(self, node, tau, rate=10.0):
+    def __init__(self, node, tau, rate=10.0, speeds=()):
         self.pub = node.create_publisher(JointState, "/dmr/wheel_torque_cmd", 10)
-        self.tau, self.rate = tau, rate
+        self.tau, self.rate, self.speeds = tau, rate, speeds
         self.last_publish = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self):
         while not self._stop.is_set():
-            msg = JointState(name=["right_wheel", "left_wheel"], effort=list(self.tau))
+            msg = JointState(name=["right_wheel", "left_wheel"], effort=list(self.tau), velocity=list(self.speeds))
             self.pub.publish(msg)
             self.last_publish = time.monotonic()
             time.sleep(1.0 / self.rate)
@@ -94,6 +94,18 @@ def test_rate_limits_and_stop_on_silence(link, ros, wait_for):
     assert first_zero - stopped_at <= TIMEOUT + 1.0 / RATE_HZ + 0.05, first_zero - stopped_at
     sequences = [c["seq"] for c in commands(log)]
     assert all((b - a) % 256 == 1 for a, b in zip(sequences, sequences[1:]))  # none lost on the pty
+
+
+def test_back_emf_is_compensated_at_the_wheel_speeds_the_command_carries(link, ros, wait_for):
+    from dmr_dynamics.model import DMRParams
+
+    p, log = DMRParams(), link["log"]
+    with TorqueStream(ros, (0.01, 0.02), speeds=(6.0, -2.0)):
+        assert enabled_once(log, ros, wait_for), link["bridge"].output()
+        time.sleep(0.3)
+    last = [c for c in commands(log) if c["enabled"]][-1]
+    for u, tau, omega in ((last["u_right"], 0.01, 6.0), (last["u_left"], 0.02, -2.0)):
+        assert u == pytest.approx((tau + p.motor_damping * omega) / p.motor_gain, abs=1e-3)  # V = (tau + c omega) / a
 
 
 def test_nan_command_sends_zero(link, ros, wait_for):
