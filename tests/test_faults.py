@@ -3,9 +3,13 @@ where they happen (vicon_sim, dmr_sim's plant and link, the launcher's kill), re
 real topics, a real pty.
 
 One lockstep run holds the mocap and link faults, at times apart, against the clean lockstep
-run of the same scenario and seed (tests/test_graph.py's fixture: every period before the first
-fault is byte-identical). One real-time run holds an unplugged port and a killed estimator.
+run of the same scenario and seed (tests/conftest.py's fixture: every period before the first
+fault is byte-identical). One real-time run holds an unplugged port, a killed estimator and a
+killed recorder, both respawned.
 """
+
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -121,14 +125,24 @@ def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(f
 @pytest.fixture(scope="module")
 def realtime(tmp_path_factory):
     d = tmp_path_factory.mktemp("realtime_faults")
-    faults = [{"type": "unplug", "at": 4.0, "duration": 1.5}, {"type": "kill", "at": 8.0, "node": "estimator"}]
-    result, bags = launch(d, scenario_file(d, faults, duration=19.0), "--respawn", "estimator", domain_offset=41)
+    faults = [
+        {"type": "unplug", "at": 4.0, "duration": 1.5},
+        {"type": "kill", "at": 8.0, "node": "estimator"},
+        {"type": "kill", "at": RECORDER_KILLED, "node": "recorder"},
+    ]
+    result, bags = launch(d, scenario_file(d, faults, duration=21.0), "--respawn", "estimator,recorder", domain_offset=41)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return result, bags[0]
+    killed, respawned = bags  # BAG.mcap, BAG.respawn1.mcap
+    recover = subprocess.run([sys.executable, "-m", "dmr_bringup.cli", "bag", "recover", str(killed)], capture_output=True, text=True)
+    assert recover.returncode == 0, recover.stderr
+    return result, killed.with_name(f"{killed.stem}.recovered.mcap"), respawned
+
+
+RECORDER_KILLED = 18.0
 
 
 def test_unplug_stops_the_robot_and_the_bridge_reconnects(realtime):
-    _, bag = realtime
+    _, bag, _ = realtime
     msgs = load(bag)
     sim = diagnostics(msgs, "dmr_sim")
     assert any(d["unplugged"] == "True" for _, d, _ in sim)
@@ -142,7 +156,7 @@ def test_unplug_stops_the_robot_and_the_bridge_reconnects(realtime):
 
 
 def test_a_killed_estimator_stops_the_robot_and_comes_back(realtime):
-    result, bag = realtime
+    result, bag, _ = realtime
     msgs = load(bag)
     events = diagnostics(msgs, "launcher: supervisor")
     assert [m.split(" (")[0] for _, _, m in events] == ["fault: node estimator killed", "node estimator died", "node estimator respawned"]
@@ -153,8 +167,18 @@ def test_a_killed_estimator_stops_the_robot_and_comes_back(realtime):
     truth = [t for t, _ in msgs[TRUTH_LEADER.name] if killed - 1 < t < killed + 2]
     assert np.max(np.diff(truth)) < 0.1  # the recorder kept the other topics meanwhile
     s = series(bag)
-    late = window(s, 17.0, 19.0)  # a respawn takes its delay (1 s), a process start, a re-convergence: ~6 s here
+    late = window(s, 16.0, RECORDER_KILLED - 0.3)  # a respawn takes its delay (1 s), a process start, a re-convergence: ~6 s
     assert np.all(np.abs(s["u_r"][late]) + np.abs(s["u_l"][late]) > 0)
     error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])  # grown while the robots stood, then caught up
-    assert error[window(s, 18.5, 19.0)].mean() < 0.5 * error[window(s, 8.0, 17.0)].max()
+    assert error[window(s, 17.0, RECORDER_KILLED - 0.3)].mean() < 0.5 * error[window(s, 8.0, 16.0)].max()
+
+
+def test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers(realtime):
+    result, recovered, respawned = realtime
+    before, after = load(recovered), load(respawned)
+    assert max(t for t, _ in before[TRUTH_LEADER.name]) > RECORDER_KILLED - 1.0  # the killed file, recovered, up to the kill
+    later = [t for t, _ in after.get(TRUTH_LEADER.name, [])]
+    assert len(later) > 50 and min(later) > RECORDER_KILLED  # and the new file from its respawn on
+    assert {WHEEL_VOLTAGE.name, TRACKED_POSES.name} <= set(after)
+    assert "after a recorder respawn" in result.stdout
     assert "node estimator respawned" in result.stdout

@@ -16,6 +16,7 @@ from graph_run import DOMAIN, descendant, launch, launch_cmd
 from dmr_bringup.analysis import bag_metrics, load
 from dmr_bringup.bag import read_messages
 from dmr_bringup.closed_loop import simulate
+from dmr_bringup.graph import outputs
 from dmr_bringup.recorder import PERIODIC_TOPICS
 from dmr_bringup.scenario import load_scenario
 
@@ -259,7 +260,7 @@ def test_replay_into_a_fresh_estimator_reproduces_the_estimates(fast_runs, foxgl
     differ = sorted(k for k in common if again[k] != old[k])
     # bit for bit, same seed, same inputs; on failure: where it starts, and what the replay said
     assert not differ, (len(differ), differ[:3], result.stdout[-1500:], result.stderr[-1500:])
-    assert {t for t, *_ in read_messages(new)} == {"/dmr/velocity_estimate"}
+    assert {t for t, *_ in read_messages(new)} == set(outputs("estimator"))  # its outputs, and nothing else
     assert set(foxglove_decode(new)) == {"/dmr/velocity_estimate"}
     assert not list(bag.parent.glob(".replay_*"))
 

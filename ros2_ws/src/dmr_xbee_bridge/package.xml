@@ -7,6 +7,7 @@
   <maintainer email="maintainers@dmr.invalid">DMR maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>dmr_common</exec_depend>
   <exec_depend>dmr_dynamics</exec_depend>

@@ -342,7 +342,7 @@ class ParticleFilter:
         prior = prior / total if np.isfinite(total) and total > 0 else good / good.sum()  # weights lost: recovered below
         predicted = prior @ np.where(good[:, None], predicted_pose, 0.0)
         spread = prior @ (np.where(good[:, None], predicted_pose, predicted) - predicted) ** 2
-        seen = seen & ~self._repeated(pose, seen, predicted)
+        seen = seen & ~self._repeated(pose, seen, predicted, spread)
         if not seen[0]:
             measured = None  # the leader's twist comes from the same tracker as its pose
         used = seen & self._gate(pose, seen, predicted, spread)
@@ -383,18 +383,20 @@ class ParticleFilter:
         self._finish_step(z, weights, new_pose, c, n)
         return used
 
-    def _repeated(self, pose, seen, predicted):
-        """A body whose pose repeats the previous one to the bit while the prediction says it
-        moved (1 mm, 1 mrad) is a frozen tracker, not a measurement: mocap noise never repeats
-        itself. Counted as unseen; a robot that really stands still predicts no motion."""
+    def _repeated(self, pose, seen, predicted, spread):
+        """A body whose pose repeats the previous one to the bit while the prediction says, beyond
+        its own spread, that it moved (by 3 std + 1 mm, 1 mrad) is a frozen tracker, not a
+        measurement: mocap noise never repeats itself. Counted as unseen; a robot that really
+        stands still (or a filter not yet sure that it moves) predicts no such motion."""
         stale = np.zeros(2, dtype=bool)
         previous, self._last_measured = self._last_measured, np.where(np.array([seen[0]] * 3 + [seen[1]]), pose, np.nan)
         if previous is None:
             return stale
         moved = predicted - self._pose
         same = np.abs(np.concatenate([pose[:2] - previous[:2], wrap_angle(pose[2:] - previous[2:])])) < 1e-12  # headings come unwrapped
-        stale[0] = seen[0] and same[:3].all() and (math.hypot(moved[0], moved[1]) > 1e-3 or abs(moved[2]) > 1e-3)
-        stale[1] = seen[1] and same[3] and abs(moved[3]) > 1e-3
+        tol = 1e-3 + 3 * np.sqrt([spread[0] + spread[1], spread[2], spread[3]])
+        stale[0] = seen[0] and same[:3].all() and (math.hypot(moved[0], moved[1]) > tol[0] or abs(moved[2]) > tol[1])
+        stale[1] = seen[1] and same[3] and abs(moved[3]) > tol[2]
         for body, name in ((0, "leader"), (1, "follower")):
             if stale[body]:
                 self.stats[f"stale: {name} pose repeated"] += 1
