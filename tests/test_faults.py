@@ -130,7 +130,7 @@ def realtime(tmp_path_factory):
         {"type": "kill", "at": 8.0, "node": "estimator"},
         {"type": "kill", "at": RECORDER_KILLED, "node": "recorder"},
     ]
-    result, bags = launch(d, scenario_file(d, faults, duration=21.0), "--respawn", "estimator,recorder", domain_offset=41)
+    result, bags = launch(d, scenario_file(d, faults, duration=24.0), "--respawn", "estimator,recorder", domain_offset=41)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     killed, respawned = bags  # BAG.mcap, BAG.respawn1.mcap
     recover = subprocess.run([sys.executable, "-m", "dmr_bringup.cli", "bag", "recover", str(killed)], capture_output=True, text=True)

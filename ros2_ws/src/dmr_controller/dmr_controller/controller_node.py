@@ -59,7 +59,8 @@ class ControllerNode(DMRNode):
             exact=cfg["sync_stamps"],
             timeouts={"poses": timeout, "reference": timeout},
         )
-        self.ramp = ResumeRamp(cfg["resume_ramp"], max_gap=1.5 * self.dt)
+        # estimates further apart than input_timeout: the bridge has sent 0 V meanwhile, a stop
+        self.ramp = ResumeRamp(cfg["resume_ramp"], max_gap=timeout)
         self.steps = 0
         self.zero_reason = "no estimate yet"
         self._last_estimate = None

@@ -13,9 +13,11 @@ A step runs per leader pose (at most `rate_hz` per second). With `sync_stamps` (
 simulation) a step waits until the follower pose and twist of the same stamp and the voltage of
 the previous step are in, so that a run does not depend on message arrival order; an occluded
 body arrives there as a NaN pose (vicon_sim), so the period still happens. In real time an
-occluded body is silent, as from a mocap driver: with no leader pose for 1.5 periods the filter
-steps on its prediction (stamped one period after the last step), and a follower pose older
-than `stale_timeout` counts as unseen.
+occluded body is silent, as from a mocap driver: a follower pose (or twist) further than
+`stale_timeout` from the leader's stamp counts as unseen (the filter predicts it); a silent
+leader means no step, no estimate, so no torque: the bridge's command timeout (0.3 s, the
+ride-through) sends 0 V. (Steps on the prediction alone, stamped ahead of a pose that was only
+late, threw that pose away as going back in time on a loaded machine: tried, and left out.)
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ class EstimatorNode(DMRNode):
         Param("rate_hz", 10.0, "filter steps per second at most (one per leader pose)", positive, "> 0"),
         Param("use_twist", True, "use /vrpn_mocap/leader/twist as the measured velocity (else differentiate poses)"),
         Param("sync_stamps", False, "wait for inputs of matching stamps (lockstep simulation)"),
-        Param("stale_timeout", 0.5, "s: a follower pose or twist older than this is not used", positive, "> 0"),
+        Param("stale_timeout", 0.15, "s: a follower pose or twist this far from the leader's stamp is unseen", positive, "> 0"),
         Param("seed", 0, "random seed of the filter"),
         Param("leader_pose_topic", LEADER_POSE.name, "leader pose topic"),
         Param("follower_pose_topic", FOLLOWER_POSE.name, "follower pose topic"),
@@ -64,9 +66,7 @@ class EstimatorNode(DMRNode):
         # the voltage applied since the previous step: in real time the latest, whatever its age
         self.sync = StampSync("leader", same, ("voltage",), exact=cfg["sync_stamps"], timeouts={"follower": stale, "twist": stale})
         self._last_step = None
-        self._latest = {}  # name -> newest message (real-time prediction steps)
         self.published = 0
-        self.predicted_steps = 0
         self.poses_pub = self.publisher(TRACKED_POSES)
         self.pub = self.publisher(VELOCITY_ESTIMATE)
         self.subscribe(LEADER_POSE, lambda m: self._on("leader", m), cfg["leader_pose_topic"])
@@ -74,33 +74,16 @@ class EstimatorNode(DMRNode):
         if cfg["use_twist"]:
             self.subscribe(LEADER_TWIST, lambda m: self._on("twist", m), cfg["twist_topic"])
         self.subscribe(WHEEL_VOLTAGE, lambda m: self._on("voltage", m))
-        if not cfg["sync_stamps"]:  # in lockstep every period brings a pose, NaN when unseen
-            self.create_timer(0.5 / cfg["rate_hz"], self._on_silence)
 
     def _on(self, name, msg):
         if not self.inputs_matched():  # a respawn: until every input is heard (the voltage above all), no step on a guess
             self.get_logger().warn(f"waiting for a publisher on {', '.join(self.unmatched_inputs())}", throttle_duration_sec=2.0)
             return
-        self._latest[name] = msg
         for step in self.sync.add(name, stamp_seconds(msg.header.stamp), msg):
             t = step.stamp
             if self._last_step is not None and t - self._last_step < 1.0 / self.cfg["rate_hz"] - 1e-6:
                 continue
             self._step(t, step.trigger, step.inputs["follower"], step.inputs.get("twist"), _voltage(step.inputs["voltage"]))
-
-    def _on_silence(self):
-        """Real time: no leader pose for 1.5 periods (occluded, or the mocap is quiet): a step on
-        the prediction, one period after the last, so that a short occlusion is ridden through
-        and a long one ends in `tracking = False` at the filter's ride-through limit."""
-        period = 1.0 / self.cfg["rate_hz"]
-        if self._last_step is None or not self.filter.initialised or self.now() - self._last_step < 1.5 * period:
-            return
-        t = self._last_step + period
-        follower = self._latest.get("follower")
-        if follower is not None and abs(stamp_seconds(follower.header.stamp) - t) > self.cfg["stale_timeout"]:
-            follower = None
-        self.predicted_steps += 1
-        self._step(t, None, follower, None, _voltage(self._latest.get("voltage")))
 
     def _step(self, t, leader, follower, twist, voltage):
         unseen = (math.nan,) * 3
@@ -150,7 +133,6 @@ class EstimatorNode(DMRNode):
             rejected=stats.get("rejected", 0),
             gated=stats.get("gated: leader", 0) + stats.get("gated: follower", 0),
             tracking=bool(last and last.tracking),
-            predicted_steps=self.predicted_steps,
             resampled=stats.get("resampled", 0),
             reinitialised=sum(v for k, v in stats.items() if k.startswith("reinitialised")),
             incomplete_inputs=self.sync.incomplete,
