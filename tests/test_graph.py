@@ -261,7 +261,7 @@ def test_replay_into_a_fresh_estimator_reproduces_the_estimates(fast_runs, foxgl
     # bit for bit, same seed, same inputs; on failure: where it starts, and what the replay said
     assert not differ, (len(differ), differ[:3], result.stdout[-1500:], result.stderr[-1500:])
     assert {t for t, *_ in read_messages(new)} == set(outputs("estimator"))  # its outputs, and nothing else
-    assert set(foxglove_decode(new)) == {"/dmr/velocity_estimate"}
+    assert set(foxglove_decode(new)) == set(outputs("estimator"))
     assert not list(bag.parent.glob(".replay_*"))
 
 
