@@ -133,15 +133,20 @@ def test_the_firmware_in_the_graph_tracks_like_the_library(build, tmp_path):
     """./dmr launch sim --robot firmware: dmr_sim drives the plant with the voltages the firmware
     applies (simavr, real time); the tracking stays within the bound the emulator's graph run is
     held to (test_graph), the PWM quantisation (23.5 mV) being the difference in the robot."""
-    from dmr_bringup.analysis import bag_metrics
+    from dmr_bringup.analysis import bag_metrics, load
     from dmr_bringup.closed_loop import simulate
     from dmr_bringup.scenario import load_scenario
 
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "trial2_lane_change", "--robot", "firmware", "--duration", "15",
            "--record", str(tmp_path), "--domain-id", str(90 + os.getpid() % 9)]  # fmt: skip
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    bags = list(tmp_path.glob("*.mcap"))
+    diagnostics = load(bags[0]).get("/diagnostics", []) if bags else []
+    lag = max((float(kv.value) for _, a in diagnostics for st in a.status for kv in st.values if kv.key == "avr_lag"), default=0.0)
+    if lag > 0.25:  # simavr ran slower than the wall clock: not a real-time loop, nothing to judge
+        pytest.skip(f"the simulated AVR fell {lag:.2f} s behind the wall clock on this machine (simavr needs a core of its own)")
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    (bag,) = tmp_path.glob("*.mcap")
+    (bag,) = bags
     graph = bag_metrics(bag, transient=7.5)["e_rms"]
     library = simulate(load_scenario("trial2_lane_change").with_(duration=15.0)).metrics["e_rms"]
     for k in ("x", "y", "theta"):

@@ -47,13 +47,17 @@ class FirmwareRobot:
         link_to(pty, link)
         self.path = link
         self.events = []  # (time.monotonic(), V_R, V_L) at each change of the motor outputs
+        self._started = time.monotonic()
+        self.lag = 0.0  # s the simulated AVR fell behind the wall clock, at most (a slow machine)
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self):
         for line in self.proc.stdout:
             if line.startswith("{"):
                 event = json.loads(line)
-                self.events.append((time.monotonic(), event["right"], event["left"]))
+                now = time.monotonic()
+                self.lag = max(self.lag, now - self._started - event["t"])
+                self.events.append((now, event["right"], event["left"]))
 
     @property
     def applied_voltage(self) -> tuple[float, float]:

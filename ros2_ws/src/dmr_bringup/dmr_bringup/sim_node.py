@@ -248,6 +248,7 @@ class DMRSim(DMRNode):
             frames_corrupted=getattr(self.emulator, "corrupted", "n/a"),
             corrupted_frames_applied=getattr(self.emulator, "corrupted_applied", "n/a"),
             unplugged=self.unplugged,
+            avr_lag=f"{getattr(self.emulator, 'lag', 0.0):.3f}",
             hitch_angle=f"{hitch:.3f}",
             applied_voltage=str(self.emulator.applied_voltage),
         )
