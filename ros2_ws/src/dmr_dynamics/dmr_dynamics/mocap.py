@@ -34,9 +34,8 @@ BODIES = ("leader", "follower", "both")
 
 
 @dataclass(frozen=True)
-class Occlusion(Fault):
-    body: str = "leader"
-    TYPE = "occlusion"
+class _OnBody(Fault):
+    body: str = "leader"  # leader | follower | both
 
     def __post_init__(self):
         super().__post_init__()
@@ -44,8 +43,17 @@ class Occlusion(Fault):
 
 
 @dataclass(frozen=True)
-class Outlier(Fault):
-    body: str = "leader"
+class Occlusion(_OnBody):
+    TYPE = "occlusion"
+
+
+@dataclass(frozen=True)
+class Freeze(_OnBody):
+    TYPE = "freeze"
+
+
+@dataclass(frozen=True)
+class Outlier(_OnBody):
     offset: float = 0.3  # m
     direction: float = 0.0  # rad, from the body's heading
     flip_heading: bool = True
@@ -54,19 +62,8 @@ class Outlier(Fault):
 
     def __post_init__(self):
         super().__post_init__()
-        self._choice("body", BODIES)
         if not (isinstance(self.frames, int) and self.frames >= 1):
             raise ValueError(f"fault 'outlier': 'frames' must be an integer >= 1, got {self.frames!r}")
-
-
-@dataclass(frozen=True)
-class Freeze(Fault):
-    body: str = "leader"
-    TYPE = "freeze"
-
-    def __post_init__(self):
-        super().__post_init__()
-        self._choice("body", BODIES)
 
 
 @dataclass(frozen=True)

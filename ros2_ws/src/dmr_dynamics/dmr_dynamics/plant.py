@@ -37,31 +37,40 @@ WHEEL_CHOICES = ("right", "left", "both")
 
 
 @dataclass(frozen=True)
-class WheelSlip(Fault):
-    wheel: str = "right"
+class _OnWheel(Fault):
+    wheel: str = "right"  # right | left | both
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._choice("wheel", WHEEL_CHOICES)
+
+    def gain(self, t, wheel):
+        hit = self.active(t) and self.wheel in ("both", ("right", "left")[wheel])
+        return 1.0 - self.loss if hit else 1.0
+
+    @property
+    def loss(self) -> float:
+        """Share of the motor's torque lost while active (a stall: all of it)."""
+        return 1.0
+
+
+@dataclass(frozen=True)
+class WheelSlip(_OnWheel):
     slip: float = 0.5
     TYPE = "wheel_slip"
 
     def __post_init__(self):
         super().__post_init__()
-        self._choice("wheel", WHEEL_CHOICES)
         self._at_most("slip", 1.0)
 
-    def gain(self, t, wheel):
-        return 1.0 - self.slip if self.active(t) and self.wheel in ("both", ("right", "left")[wheel]) else 1.0
+    @property
+    def loss(self) -> float:
+        return self.slip
 
 
 @dataclass(frozen=True)
-class Stall(Fault):
-    wheel: str = "right"
+class Stall(_OnWheel):
     TYPE = "stall"
-
-    def __post_init__(self):
-        super().__post_init__()
-        self._choice("wheel", WHEEL_CHOICES)
-
-    def gain(self, t, wheel):
-        return 0.0 if self.active(t) and self.wheel in ("both", ("right", "left")[wheel]) else 1.0
 
 
 @dataclass(frozen=True)
