@@ -35,6 +35,16 @@ a filter whose model is wrong widens instead of claiming a certainty it does not
 `min_ess`, likelihood tempering that keeps the effective sample size from collapsing when the
 likelihood is sharper than the prediction deserves (with `pose_likelihood` above all).
 
+Faults of the mocap (beyond the paper; `_gate`, `_repeated`, `_track`): before weighting, each
+body's measured pose is held against the prediction (the innovation gate); a pose outside it (a
+marker swap, a jump) or a body not seen (NaN entries: occluded) is replaced by the prediction, so
+no raw outlier reaches the state or the controller (`Estimate.pose`, `pose_measured`). A pose
+repeated to the bit while the prediction moves is a frozen tracker, counted as unseen. Unseen
+beyond `ride_through`, or gated out twice in a row by poses that agree with each other (the
+robots were moved), the filter is lost (`tracking` False: the controller stops); at
+`reacquire_frames` such poses it starts a new track there, and tracking resumes once both poses
+are accepted and std(v1) is below `converged_std_v`.
+
 From particles spread at random around a first guess (0.2 m/s, 0.6 rad/s), the estimate is
 within 0.03 m/s and 0.15 rad/s of the truth after 20 steps (2 s at 10 Hz; a test holds it).
 
