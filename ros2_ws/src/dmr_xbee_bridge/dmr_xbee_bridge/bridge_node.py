@@ -42,7 +42,7 @@ class XBeeBridge(DMRNode):
         Param("port", "/dev/ttyUSB0", "serial device of the XBee adapter (or the pty of dmr_sim)", lambda v: bool(v), "a path"),
         Param("baud", 57600, "serial baud rate", positive, "> 0"),
         Param("rate_hz", 10.0, "command rate on the link (keep-alive when the controller is quiet)", positive, "> 0"),
-        Param("command_timeout", 0.3, "seconds without a fresh torque command before sending 0 V", positive, "> 0"),
+        Param("command_timeout", 0.3, "seconds without a fresh torque command (or since its stamp) before sending 0 V", positive, "> 0"),
         Param("api_mode", "2", "XBee API mode: 1, 2 (escaped) or transparent", one_of(*P.API_MODES), "1, 2 or transparent", str),
         Param("dest_address", hex(P.DEFAULT_LEADER_ADDRESS), "64-bit XBee address of the leader robot", _address, "an integer < 2^64", str),
         Param("request_status", True, "ask the radio for 0x8B Transmit Status frames (API modes)"),
@@ -93,7 +93,12 @@ class XBeeBridge(DMRNode):
 
     # ------------------------------------------------------------------ inputs
     def _on_torque(self, msg: JointState):
-        send_now = self.policy.on_command(self.now(), self._parse_torque(msg))
+        command = self._parse_torque(msg)
+        stamp, now = stamp_seconds(msg.header.stamp), self.now()
+        if command is not None and stamp > 0 and now - stamp > self.cfg["command_timeout"]:
+            # answers a measurement long past (a backlog after a restart): the robot is elsewhere now
+            command = self._reject(f"torque command stamped {now - stamp:.2f} s ago, beyond command_timeout")
+        send_now = self.policy.on_command(now, command)
         if send_now or self.cfg["sync_stamps"]:  # lockstep: each command answers its own period
             self._send(stamp=msg.header.stamp)
 
