@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 from dmr_common import topics as T
-from dmr_common.conversions import quaternion_to_yaw, seconds_to_stamp, stamp_seconds, twist_covariance, yaw_to_quaternion
+from dmr_common.conversions import pose_msg, quaternion_to_yaw, seconds_to_stamp, stamp_seconds, twist_covariance
 from dmr_common.topics import message_class
 from rclpy.serialization import deserialize_message
 
@@ -200,7 +200,7 @@ def write_bag(result, path, h1=0.05, h2=0.05):
             odom = Odometry()
             odom.header.stamp = stamp
             odom.header.frame_id = T.WORLD_FRAME
-            odom.pose.pose = _pose(x, y, yaw)
+            odom.pose.pose = pose_msg(x, y, yaw)
             odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(v), float(w)
             msgs.append((topic, odom))
         est = TwistWithCovarianceStamped()
@@ -217,13 +217,3 @@ def write_bag(result, path, h1=0.05, h2=0.05):
             bag.write(topic, serialize_message(msg), ns)
     bag.close()
     return path
-
-
-def _pose(x, y, yaw):
-    from geometry_msgs.msg import Pose
-
-    p = Pose()
-    p.position.x, p.position.y = float(x), float(y)
-    o = p.orientation
-    o.x, o.y, o.z, o.w = yaw_to_quaternion(float(yaw))
-    return p

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from dmr_common.conversions import pose_tuple, stamp_seconds, yaw_to_quaternion
+from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds
 from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, LEADER_TWIST, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
 from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -97,10 +97,7 @@ class ViconSim(DMRNode):
             msg = PoseStamped()
             msg.header.stamp = leader.header.stamp
             msg.header.frame_id = WORLD_FRAME
-            x, y, yaw = measured[name]
-            msg.pose.position.x, msg.pose.position.y = x, y
-            o = msg.pose.orientation
-            o.x, o.y, o.z, o.w = yaw_to_quaternion(yaw)
+            msg.pose = pose_msg(*measured[name])
             self.pose_pubs[name].publish(msg)
         self.published += 1
 

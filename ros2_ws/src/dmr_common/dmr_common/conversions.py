@@ -21,6 +21,17 @@ def pose_tuple(pose) -> tuple[float, float, float]:
     return pose.position.x, pose.position.y, quaternion_to_yaw(pose.orientation)
 
 
+def pose_msg(x: float, y: float, yaw: float):
+    """The geometry_msgs/Pose of (x, y, yaw) on the ground plane (the inverse of pose_tuple)."""
+    from geometry_msgs.msg import Pose
+
+    pose = Pose()
+    pose.position.x, pose.position.y = float(x), float(y)
+    o = pose.orientation
+    o.x, o.y, o.z, o.w = yaw_to_quaternion(float(yaw))
+    return pose
+
+
 def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 

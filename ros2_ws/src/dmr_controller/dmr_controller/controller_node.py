@@ -101,8 +101,7 @@ class ControllerNode(DMRNode):
                 tau, reason = (0.0, 0.0), f"cannot compute: {exc}"
         tau = self.ramp(t, tau, active=not reason)
         v, w = estimate.twist.twist.linear.x, estimate.twist.twist.angular.z
-        p = self.law.model.params
-        speeds = [(v + p.b * w) / p.r, (v - p.b * w) / p.r] if math.isfinite(v) and math.isfinite(w) else [0.0, 0.0]
+        speeds = list(self.law.model.wheel_speeds_of(v, w)) if math.isfinite(v) and math.isfinite(w) else [0.0, 0.0]
         if reason:
             self.zero_reason = reason
             self.get_logger().warn(f"zero torque: {reason}", throttle_duration_sec=2.0)

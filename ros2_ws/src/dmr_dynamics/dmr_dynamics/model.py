@@ -320,8 +320,11 @@ class DMRModel:
         return np.array([v1 * math.cos(q[3] - q[2]), w1])
 
     def wheel_speeds(self, q, z):
+        """Wheel angular speeds (omega_R, omega_L) in rad/s of the state (q, z)."""
+        return self.wheel_speeds_of(*self.leader_velocity(q, z))
+
+    def wheel_speeds_of(self, v1, w1):
         """Wheel angular speeds (omega_R, omega_L) in rad/s from the leader's v1, w1."""
-        v1, w1 = self.leader_velocity(q, z)
         return (v1 + self._b * w1) / self._r, (v1 - self._b * w1) / self._r
 
     def torque_limits(self, v1: float, w1: float):
@@ -329,7 +332,7 @@ class DMRModel:
         from the DC motor model tau = a V - c omega_wheel."""
         p = self.params
         out = []
-        for omega in ((v1 + p.b * w1) / p.r, (v1 - p.b * w1) / p.r):
+        for omega in self.wheel_speeds_of(v1, w1):
             back = p.motor_damping * omega
             out.append((-p.motor_gain * p.voltage_limit - back, p.motor_gain * p.voltage_limit - back))
         return tuple(out)

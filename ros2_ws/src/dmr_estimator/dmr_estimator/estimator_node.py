@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 
-from dmr_common.conversions import pose_tuple, seconds_to_stamp, stamp_seconds, twist_covariance, yaw_to_quaternion
+from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds, twist_covariance
 from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
 from dmr_common.stamp_sync import StampSync
 from dmr_common.topics import (
@@ -37,7 +37,7 @@ from dmr_common.topics import (
     WHEELS,
     WORLD_FRAME,
 )
-from geometry_msgs.msg import Pose, PoseArray, TwistWithCovarianceStamped
+from geometry_msgs.msg import PoseArray, TwistWithCovarianceStamped
 
 from dmr_dynamics.model import DMRParams
 
@@ -86,8 +86,7 @@ class EstimatorNode(DMRNode):
             self._step(t, step.trigger, step.inputs["follower"], step.inputs.get("twist"), _voltage(step.inputs["voltage"]))
 
     def _step(self, t, leader, follower, twist, voltage):
-        unseen = (math.nan,) * 3
-        x1, y1, th1 = pose_tuple(leader.pose) if leader is not None else unseen
+        x1, y1, th1 = pose_tuple(leader.pose)  # NaN when unseen (vicon_sim in lockstep)
         th2 = pose_tuple(follower.pose)[2] if follower is not None else math.nan
         measured = None if twist is None else (twist.twist.linear.x, twist.twist.angular.z)
         if measured is not None and not all(math.isfinite(x) for x in measured):
@@ -98,7 +97,7 @@ class EstimatorNode(DMRNode):
             self.get_logger().warn(f"input rejected: {est.reason}", throttle_duration_sec=2.0)
         elif not est.tracking:
             self.get_logger().warn("not tracking the robots: no poses for the controller", throttle_duration_sec=2.0)
-        stamp = leader.header.stamp if leader is not None else seconds_to_stamp(t)  # the measurement's own stamp, exactly
+        stamp = leader.header.stamp  # the measurement's own stamp, exactly
         self._publish_poses(stamp, est, (x1, y1, th1), follower)
         msg = TwistWithCovarianceStamped()
         msg.header.stamp = stamp
@@ -114,12 +113,7 @@ class EstimatorNode(DMRNode):
         msg = PoseArray()
         msg.header.stamp = stamp
         msg.header.frame_id = WORLD_FRAME
-        for x, y, yaw in tracked or ():
-            pose = Pose()
-            pose.position.x, pose.position.y = float(x), float(y)
-            o = pose.orientation
-            o.x, o.y, o.z, o.w = yaw_to_quaternion(yaw)
-            msg.poses.append(pose)
+        msg.poses = [pose_msg(*pose) for pose in tracked or ()]
         self.poses_pub.publish(msg)
 
     def diagnostics(self):
