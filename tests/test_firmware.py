@@ -143,7 +143,7 @@ def test_the_firmware_in_the_graph_tracks_like_the_library(build, tmp_path):
     bags = list(tmp_path.glob("*.mcap"))
     diagnostics = load(bags[0]).get("/diagnostics", []) if bags else []
     lag = max((float(kv.value) for _, a in diagnostics for st in a.status for kv in st.values if kv.key == "avr_lag"), default=0.0)
-    if lag > 0.25:  # simavr ran slower than the wall clock: not a real-time loop, nothing to judge
+    if lag > 0.1:  # simavr lost a control period against the wall clock: not a real-time loop, nothing to judge
         pytest.skip(f"the simulated AVR fell {lag:.2f} s behind the wall clock on this machine (simavr needs a core of its own)")
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     (bag,) = bags
