@@ -1,7 +1,7 @@
 """The DMR graph, described once: each node with its module, what it publishes and subscribes,
 in start order (the launcher stops them in reverse: the bridge first, so that it sends 0 V; the
 recorder last, so that it records the stop). The topics themselves (names, types, QoS) are
-dmr_common.topics. The launcher's start gate, the recorder's topic list, replay's latched set,
+dmr_common.topics. The recorder's topic list, replay's latched set,
 the ros2 launch file and `launch replay` derive from here; a graph test holds the running
 nodes' publishers and subscriptions against it.
 """
@@ -118,20 +118,3 @@ def nodes_for(hardware: bool, record: bool = True) -> list[NodeSpec]:
 def outputs(node: str) -> list[str]:
     """The data topics a node publishes (what `launch replay` records anew)."""
     return [t.name for t in BY_NAME[node].publishes if t is not DIAGNOSTICS]
-
-
-def start_gate(names) -> dict[str, int]:
-    """topic -> how many of the running nodes `names` subscribe it, for the data topics that one
-    of them publishes: all those subscriptions must be matched before /dmr/start. Topics that come
-    from outside (a mocap driver on hardware) are checked by their messages instead; the clock
-    is the time source, not data; latched topics reach late subscribers anyway."""
-    running = [BY_NAME[n] for n in names]
-    published = {t.name for n in running for t in n.publishes}
-    gate = {}
-    for topic in TOPICS.values():
-        if topic.latched or topic in (CLOCK, DIAGNOSTICS) or topic.name not in published:
-            continue
-        count = sum(topic in n.subscribes for n in running)
-        if count:
-            gate[topic.name] = count
-    return gate

@@ -6,7 +6,8 @@ topic names by default). Replay: the estimator and/or controller again, on a bag
 
 What each node gets is run_config.node_parameters (the ros2 launch file reads it too); the
 processes are run_config's Supervisor's. The launcher waits until the graph is connected (the
-subscriptions dmr_bringup.graph.start_gate names) before it publishes /dmr/start, stops after
+start handshake, dmr_common.handshake: every node has matched every other on each topic, as each
+node reports) before it publishes /dmr/start, stops after
 the duration or on Ctrl-C, prints where the bag is and a short metrics summary, and exits
 non-zero naming the node when a node dies.
 
@@ -35,6 +36,7 @@ import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from dmr_common.conversions import stamp_seconds
+from dmr_common.handshake import Handshake
 from dmr_common.topics import CLOCK, DIAGNOSTICS, FOLLOWER_POSE, LEADER_POSE, START, VELOCITY_ESTIMATE
 from geometry_msgs.msg import PoseStamped, TwistWithCovarianceStamped
 from rosgraph_msgs.msg import Clock
@@ -45,7 +47,7 @@ from dmr_estimator.particle_filter import PFConfig
 from .analysis import bag_metrics
 from .bag import check_bag, read_metadata
 from .firmware_robot import build_firmware
-from .graph import BY_NAME, NODES, nodes_for, outputs, start_gate
+from .graph import BY_NAME, NODES, nodes_for, outputs
 from .replay import load_plan, play
 from .run_config import Hardware, node_parameters
 from .scenario import PROCESS_FAULTS, Scenario, load_scenario
@@ -120,9 +122,10 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     rclpy.init()
     node = rclpy.create_node(f"dmr_launcher_{os.getpid()}")
     sim_now = [0.0]
-    node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 10)
+    clock_sub = node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 10)
     start_pub = node.create_publisher(Empty, START.name, START.qos())
     diagnostics_pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name, DIAGNOSTICS.qos())
+    handshake = Handshake(node, [start_pub, diagnostics_pub], [clock_sub])
 
     def tell():
         """Print and publish what the supervisor saw (the bag keeps it)."""
@@ -141,13 +144,16 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     try:
         for spec in nodes_for(hardware is not None, record=bag is not None):
             supervisor.start(spec, params[spec.name])
-        _wait_for_graph(node, supervisor, interrupted)
+        t_up = time.monotonic()
+        _wait_for_graph(node, supervisor, handshake, interrupted)
+        connected = time.monotonic() - t_up
         if hardware:
             _wait_for_poses(node, hardware, checks, interrupted)
-        time.sleep(settle)  # let discovery between the nodes themselves settle (the launcher sees only its own view)
+        time.sleep(settle)
         start_pub.publish(Empty())
         t_start = time.monotonic()
         mode = "lockstep" if fast else "real time"
+        print(f"dmr: graph connected {connected:.1f} s after its processes started", flush=True)
         print(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)", flush=True)
         tty = sys.stdout.isatty()
         while not interrupted.is_set():
@@ -206,26 +212,18 @@ def _summary(bag: str, transient: float):
     )
 
 
-def _wait_for_graph(node, supervisor: Supervisor, interrupted, timeout=60.0):
-    """Until every running node is discovered and every subscription of start_gate is matched."""
-    names = set(supervisor.children)
-    gate = start_gate(names)
+def _wait_for_graph(node, supervisor: Supervisor, handshake: Handshake, interrupted, timeout=60.0):
+    """Until the start handshake says every running node has matched every other."""
+    names = sorted(supervisor.children)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and not interrupted.is_set():
-        rclpy.spin_once(node, timeout_sec=0.1)
+        rclpy.spin_once(node, timeout_sec=0.02)
         supervisor.check_alive(" during start-up")
-        connected = all(node.count_publishers(t) >= 1 and node.count_subscribers(t) >= n for t, n in gate.items())
-        if names <= set(node.get_node_names()) and connected:
+        if not handshake.unmatched(names):
             return
     if interrupted.is_set():
         raise LaunchError("interrupted during start-up")
-    missing = sorted(names - set(node.get_node_names()))
-    unmatched = sorted(t for t, n in gate.items() if node.count_publishers(t) < 1 or node.count_subscribers(t) < n)
-    raise LaunchError(
-        f"graph not connected within {timeout:.0f} s"
-        + (f"; missing nodes: {', '.join(missing)}" if missing else "")
-        + (f"; unmatched topics: {', '.join(unmatched)}" if unmatched else "")
-    )
+    raise LaunchError(f"graph not connected within {timeout:.0f} s: " + "; ".join(handshake.unmatched(names)))
 
 
 def _wait_for_poses(node, hardware: Hardware, checks: StartChecks, interrupted):
@@ -287,8 +285,7 @@ def run_replay(bag: Path, nodes: list[str], overrides: dict, rate: float, domain
         for name in nodes:
             supervisor.start(BY_NAME[name], params[name])
         time.sleep(settle)
-        listeners = {t.name for n in nodes for t in BY_NAME[n].subscribes} | {CLOCK.name}  # what the replayed nodes take in
-        play(plan, rate, clock=True, ready_wait=2.0, listeners=listeners)
+        play(plan, rate, clock=True, nodes=["recorder", *nodes], delay=60.0)
         supervisor.check_alive(" during the replay")
         time.sleep(1.0)
     except LaunchError as exc:
@@ -338,7 +335,7 @@ def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument("--pose-timeout", type=float, default=StartChecks.pose_timeout, help="hardware: seconds to wait for poses")
     parser.add_argument("--converged-std", type=float, default=StartChecks.converged_std, help="hardware: estimate std of v1 to start, m/s")
     parser.add_argument("--yes", action="store_true", help="hardware: start without asking")
-    parser.add_argument("--settle", type=float, default=3.0, help="seconds between a connected graph and the start")
+    parser.add_argument("--settle", type=float, default=0.0, help="extra seconds between a connected graph and the start")
     parser.add_argument("--respawn", metavar="NODE,...", help="sim, hardware: nodes to start again when they die")
     parser.add_argument("--respawn-delay", type=float, default=Respawn.delay, help="seconds between a death and the respawn")
 

@@ -81,11 +81,14 @@ class Keyboard:
             termios.tcsetattr(sys.stdin, termios.TCSADRAIN, self._old)
 
 
-def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, ready_wait=1.0, listeners=(), listen_timeout=30.0):
-    """Publish the plan with its timing. `listeners`: topics that must have a matched subscriber
-    before the first message (waited for up to `listen_timeout` s, then `ready_wait` more for the
-    subscribers' side of discovery), so that nothing is published into the void."""
+def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, nodes=None, delay=3.0):
+    """Publish the plan with its timing, once the subscribers are matched (waiting at most `delay`
+    s, then playing anyway and saying what was not). `nodes`: the DMR nodes that must have
+    matched the replay, and each other, by the start handshake (dmr_common.handshake); without,
+    whoever subscribes: every topic must have a subscriber, and a DMR node among them must have
+    matched the replay from its side too."""
     import rclpy
+    from dmr_common.handshake import IN, Handshake
     from rosgraph_msgs.msg import Clock
 
     remaps = remaps or {}
@@ -97,17 +100,35 @@ def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, r
             spec = Topic(topic, type_name, latched=topic in LATCHED)  # a bag may hold topics that are not ours
             publishers[topic] = node.create_publisher(spec.msg_class, remaps.get(topic, topic), spec.qos(100))
     clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
+    handshake = Handshake(node, [*publishers.values(), *([clock_pub] if clock_pub else [])])
+
+    def listeners(topic):
+        """How many reporting nodes subscribe `topic`, and how many of them hear the replay."""
+        heard = [m[(IN, topic)] for m in handshake.reports.values() if (IN, topic) in m]
+        return len(heard), sum(n >= 1 for n in heard)
+
+    def gaps():
+        if nodes is not None:
+            return handshake.unmatched(nodes)
+        out = []
+        for topic, pub in publishers.items():
+            name = remaps.get(topic, topic)
+            ours, hearing = listeners(name)
+            if pub.get_subscription_count() < max(ours, 1) or hearing < ours:
+                out.append(f"nobody subscribes to {name}" if not pub.get_subscription_count() else f"{name} not matched yet")
+        return out
+
     keyboard = Keyboard()
     sent = 0
     try:
-        deadline = time.monotonic() + listen_timeout
-        waiting = {t: publishers[t] for t in listeners if t in publishers}
-        while waiting and time.monotonic() < deadline and not all(p.get_subscription_count() >= 1 for p in waiting.values()):
-            time.sleep(0.05)
-        unheard = sorted(remaps.get(t, t) for t, p in waiting.items() if p.get_subscription_count() < 1)
-        if unheard:
-            print(f"dmr replay: nobody subscribes to {', '.join(unheard)}: played anyway", file=sys.stderr, flush=True)
-        time.sleep(ready_wait)  # let subscribers discover the publishers before the first message
+        deadline = time.monotonic() + delay
+        while gaps() and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.02)
+        left = gaps()
+        if left:
+            print(f"dmr replay: played anyway after {delay:g} s: {'; '.join(left)}", file=sys.stderr, flush=True)
+        if nodes is None and any(p.get_subscription_count() > listeners(remaps.get(t, t))[0] for t, p in publishers.items()):
+            time.sleep(1.0)  # a subscriber that is not a DMR node: its side of discovery is not visible from here
         while True:
             t_bag0 = plan[0][0]
             t_wall0 = time.monotonic()
@@ -161,7 +182,9 @@ def add_arguments(parser):
     parser.add_argument("--loop", action="store_true")
     parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish FROM under the name TO")
     parser.add_argument("--domain-id", type=int)
-    parser.add_argument("--delay", type=float, default=3.0, help="at most this many seconds to wait for every topic to have a subscriber")
+    parser.add_argument(
+        "--delay", type=float, default=3.0, help="at most this many seconds to wait for every topic's subscribers to be matched"
+    )
 
 
 def main(argv=None) -> int:
@@ -183,10 +206,7 @@ def main(argv=None) -> int:
     if not plan:
         print("dmr replay: nothing to play in that window of the bag", file=sys.stderr)
         return 2
-    # start once every replayed topic has a subscriber (waiting at most --delay for that), then 1 s
-    # more: the discovery traffic of a new participant otherwise stalls the first seconds of play
-    topics = {topic for _, topic, _, _ in plan}
-    sent = play(plan, args.rate, args.clock, args.loop, remaps, ready_wait=1.0, listeners=topics, listen_timeout=max(args.delay, 0.0))
+    sent = play(plan, args.rate, args.clock, args.loop, remaps, delay=max(args.delay, 0.0))
     print(f"dmr replay: {sent} messages")
     return 0
 

@@ -31,7 +31,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from .topics import DIAGNOSTICS, Topic
+from . import handshake
+from .topics import DIAGNOSTICS, READY, Topic
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 # ROS parameters cannot hold inf: a parameter of this value or more means "no limit"
@@ -113,6 +114,11 @@ class DMRNode(Node):
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._diagnostics_pub = self.publisher(DIAGNOSTICS)
         self.create_timer(1.0, self._publish_diagnostics)
+        # the start handshake: matched counts on /dmr/ready when they change (on the steady clock:
+        # a sim-time node reports before there is a /clock)
+        self._ready_pub = self.publisher(READY)
+        self._reported = None
+        self.create_timer(0.05, self._report_matching, clock=self.steady_clock)
 
     # ------------------------------------------------------------------ parameters
     def declare_section(self, prefix: str, cls, defaults=None, skip=()):
@@ -157,6 +163,12 @@ class DMRNode(Node):
 
     def unmatched_inputs(self) -> list[str]:
         return [s.topic_name for s in getattr(self, "_inputs", []) if s.get_publisher_count() == 0]
+
+    def _report_matching(self):
+        matched = handshake.counts(self.publishers, self.subscriptions)
+        if matched != self._reported:
+            self._reported = matched
+            self._ready_pub.publish(handshake.report(self.get_name(), matched))
 
     def now(self) -> float:
         """The node clock in seconds (simulated time when use_sim_time is on)."""

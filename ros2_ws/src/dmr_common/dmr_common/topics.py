@@ -52,6 +52,9 @@ TRUTH_FOLLOWER = Topic("/dmr/ground_truth/follower", "nav_msgs/msg/Odometry")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", periodic=False, depth=10)
 START = Topic("/dmr/start", "std_msgs/msg/Empty", latched=True, periodic=False)
+# the start handshake (dmr_common.handshake): each node's matched publishers and subscriptions;
+# graph plumbing like /rosout, so not one of TOPICS (not recorded, not replayed)
+READY = Topic("/dmr/ready", "diagnostic_msgs/msg/DiagnosticStatus", latched=True, periodic=False)
 
 TOPICS = {
     t.name: t

@@ -1,0 +1,82 @@
+"""The start handshake, instead of a sleep before the start.
+
+Every DMR node reports on /dmr/ready (transient-local, so a late listener gets each node's last
+report) how many publishers each of its subscriptions has matched and how many subscriptions each
+of its publishers has, again whenever a count changes. Whoever starts a run (the launcher, `launch
+replay`) reads the reports and starts once every party sees every other: each subscription has
+matched as many publishers as the parties publish on its topic, each publisher as many
+subscriptions as they subscribe. Both sides, because DDS matches them one at a time: a reader that
+has not yet matched a writer drops what the writer sends it (period 0, under load).
+
+Topics only outsiders publish (a mocap driver on hardware) ask for nothing here; the launcher
+checks those by their messages.
+"""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+from .topics import READY
+
+IGNORED = {"/rosout", "/parameter_events", READY.name}  # rclpy's own and the handshake itself
+IN, OUT = "in", "out"  # a subscription's publisher count, a publisher's subscription count
+
+
+def counts(publishers=(), subscriptions=()) -> dict[tuple[str, str], int]:
+    """(IN|OUT, topic) -> matched count of these rclpy publishers and subscriptions. Two
+    subscriptions of one node on one topic (the time source's /clock and the node's own) are one
+    party: the smaller count."""
+    out: dict[tuple[str, str], int] = {}
+    for direction, entities, count in ((IN, subscriptions, "get_publisher_count"), (OUT, publishers, "get_subscription_count")):
+        for entity in entities:
+            if entity.topic_name not in IGNORED:
+                key = (direction, entity.topic_name)
+                n = getattr(entity, count)()
+                out[key] = min(out.get(key, n), n)
+    return out
+
+
+def report(name: str, matched: dict[tuple[str, str], int]) -> DiagnosticStatus:
+    values = [KeyValue(key=f"{d} {t}", value=str(n)) for (d, t), n in sorted(matched.items())]
+    return DiagnosticStatus(level=DiagnosticStatus.OK, name=name, message="matched counts", values=values)
+
+
+def parse(msg: DiagnosticStatus) -> dict[tuple[str, str], int]:
+    out = {}
+    for kv in msg.values:
+        direction, _, topic = kv.key.partition(" ")
+        out[(direction, topic)] = int(kv.value)
+    return out
+
+
+class Handshake:
+    """The starter's side: collects the reports and says what is not matched yet. `own`: the
+    starter's own publishers and subscriptions, a party too (the launcher publishes /dmr/start,
+    replay the bag's topics)."""
+
+    def __init__(self, node, publishers=(), subscriptions=()):
+        self.reports: dict[str, dict[tuple[str, str], int]] = {}
+        self.publishers, self.subscriptions = list(publishers), list(subscriptions)
+        self._sub = node.create_subscription(DiagnosticStatus, READY.name, self._on, READY.qos(100))
+
+    def _on(self, msg):
+        try:
+            self.reports[msg.name] = parse(msg)
+        except ValueError:
+            pass  # not one of ours
+
+    def unmatched(self, names) -> list[str]:
+        """What stops the start of a run of the nodes `names` (nothing: go), one line per gap."""
+        missing = [f"{n}: no report yet" for n in names if n not in self.reports]
+        parties = {n: self.reports[n] for n in names if n in self.reports}
+        parties["(starter)"] = counts(self.publishers, self.subscriptions)
+        has = {d: {} for d in (IN, OUT)}
+        for matched in parties.values():
+            for d, t in matched:
+                has[d][t] = has[d].get(t, 0) + 1
+        for party, matched in parties.items():
+            for (d, t), n in sorted(matched.items()):
+                need = has[OUT if d == IN else IN].get(t, 0)
+                if n < need:
+                    missing.append(f"{party}: {n} of {need} {'publishers' if d == IN else 'subscribers'} on {t}")
+        return missing
