@@ -70,13 +70,21 @@ class Handshake:
         missing = [f"{n}: no report yet" for n in names if n not in self.reports]
         parties = {n: self.reports[n] for n in names if n in self.reports}
         parties["(starter)"] = counts(self.publishers, self.subscriptions)
-        has = {d: {} for d in (IN, OUT)}
-        for matched in parties.values():
-            for d, t in matched:
-                has[d][t] = has[d].get(t, 0) + 1
-        for party, matched in parties.items():
-            for (d, t), n in sorted(matched.items()):
-                need = has[OUT if d == IN else IN].get(t, 0)
-                if n < need:
-                    missing.append(f"{party}: {n} of {need} {'publishers' if d == IN else 'subscribers'} on {t}")
-        return missing
+        return missing + gaps(parties)
+
+
+def gaps(parties: dict[str, dict[tuple[str, str], int]]) -> list[str]:
+    """The handshake's rule on the parties' matched counts: a subscription must have matched as
+    many publishers as there are parties publishing its topic, a publisher as many subscriptions
+    as there are parties subscribing it."""
+    has = {IN: {}, OUT: {}}
+    for matched in parties.values():
+        for d, t in matched:
+            has[d][t] = has[d].get(t, 0) + 1
+    out = []
+    for party, matched in parties.items():
+        for (d, t), n in sorted(matched.items()):
+            need = has[OUT if d == IN else IN].get(t, 0)
+            if n < need:
+                out.append(f"{party}: {n} of {need} {'publishers' if d == IN else 'subscribers'} on {t}")
+    return out
