@@ -11,7 +11,7 @@ DOMAIN = 10 + os.getpid() % 80  # this session's own graph; each launch below ad
 
 def launch_cmd(tmp_path, domain_offset, *args):
     return [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--record", str(tmp_path), "--domain-id",
-            str(DOMAIN + domain_offset), *args]  # fmt: skip
+            str(DOMAIN + domain_offset), "--view-port", "0", *args]  # fmt: skip
 
 
 def launch(tmp_path, *args, domain_offset=0, timeout=240):

@@ -28,6 +28,7 @@ setup(
             "recorder = dmr_bringup.recorder:main",
             "dmr_sim = dmr_bringup.sim_node:main",
             "vicon_sim = dmr_bringup.vicon_sim_node:main",
+            "viewer = dmr_bringup.viewer_node:main",
             "dmr = dmr_bringup.cli:main",
         ],
     },

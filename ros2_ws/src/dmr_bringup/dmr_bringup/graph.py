@@ -1,8 +1,7 @@
 """The DMR graph, described once: each node with its module, what it publishes and subscribes,
 in start order (the launcher stops them in reverse: the bridge first, so that it sends 0 V; the
 recorder last, so that it records the stop). The topics themselves (names, types, QoS) are
-dmr_common.topics. The recorder's topic list, replay's latched set,
-the ros2 launch file and `launch replay` derive from here; a graph test holds the running
+dmr_common.topics. The recorder's topic list, replay's latched set, the ros2 launch file and `launch replay` derive from here; a graph test holds the running
 nodes' publishers and subscriptions against it.
 """
 
@@ -16,10 +15,13 @@ from dmr_common.topics import (
     FOLLOWER_POSE,
     LEADER_POSE,
     LEADER_TWIST,
+    MARKERS,
+    PATH,
     REFERENCE,
     START,
     TOPICS,
     TRACKED_POSES,
+    TRACKING_ERROR,
     TRAJECTORY,
     TRUTH_FOLLOWER,
     TRUTH_LEADER,
@@ -52,6 +54,14 @@ NODES = (
         (DIAGNOSTICS,),
         tuple(TOPICS.values()),
         ready_line="recorder: writing",
+    ),
+    NodeSpec(
+        "viewer",
+        "dmr_bringup",
+        "viewer",
+        "dmr_bringup.viewer_node",
+        (MARKERS, PATH, TRACKING_ERROR, DIAGNOSTICS),
+        tuple(TOPICS.values()),
     ),
     NodeSpec(
         "dmr_sim",
@@ -111,8 +121,8 @@ BY_NAME = {n.name: n for n in NODES}
 LATCHED = {t.name for t in TOPICS.values() if t.latched}
 
 
-def nodes_for(hardware: bool, record: bool = True) -> list[NodeSpec]:
-    return [n for n in NODES if not (hardware and n.simulation_only) and (record or n.name != "recorder")]
+def nodes_for(hardware: bool, record: bool = True, view: bool = True) -> list[NodeSpec]:
+    return [n for n in NODES if not (hardware and n.simulation_only) and (record or n.name != "recorder") and (view or n.name != "viewer")]
 
 
 def outputs(node: str) -> list[str]:

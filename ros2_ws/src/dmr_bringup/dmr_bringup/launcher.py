@@ -49,7 +49,7 @@ from .bag import check_bag, read_metadata
 from .firmware_robot import build_firmware
 from .graph import BY_NAME, NODES, nodes_for, outputs
 from .replay import load_plan, play
-from .run_config import Hardware, node_parameters
+from .run_config import Hardware, View, node_parameters
 from .scenario import PROCESS_FAULTS, Scenario, load_scenario
 from .supervisor import LaunchError, Supervisor, ros_environment
 
@@ -88,7 +88,7 @@ def _respawned(name: str, params: dict, count: int) -> dict:
 
 def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: int | None, settle: float,
         hardware: Hardware | None = None, checks: StartChecks = StartChecks(), robot: str = "emulator",
-        respawn: Respawn = Respawn()) -> int:  # fmt: skip
+        respawn: Respawn = Respawn(), view: View | None = View()) -> int:  # fmt: skip
     """One run in `run_dir` (its bag there unless not `record`); 0 when it ran to its end. robot
     "firmware": the leader firmware in simavr at the far end of the link instead of the emulator."""
     run_dir = run_dir.resolve()
@@ -97,7 +97,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     work = run_dir / f".run_{stamp}"
     fast = fast and hardware is None
     firmware = build_firmware(work / "firmware") if robot == "firmware" and hardware is None else None
-    params = node_parameters(scenario, fast, str(work / "robot"), bag, hardware, firmware)  # a bad scenario stops here
+    params = node_parameters(scenario, fast, str(work / "robot"), bag, hardware, firmware, view)  # a bad scenario stops here
     unknown = sorted(set(respawn.nodes) - set(params))
     if unknown:
         raise ValueError(f"--respawn: {', '.join(unknown)} not in this run (its nodes: {', '.join(params)})")
@@ -142,7 +142,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
     try:
-        for spec in nodes_for(hardware is not None, record=bag is not None):
+        for spec in nodes_for(hardware is not None, record=bag is not None, view=view is not None):
             supervisor.start(spec, params[spec.name])
         t_up = time.monotonic()
         _wait_for_graph(node, supervisor, handshake, interrupted)
@@ -154,6 +154,9 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         t_start = time.monotonic()
         mode = "lockstep" if fast else "real time"
         print(f"dmr: graph connected {connected:.1f} s after its processes started", flush=True)
+        if view is not None:
+            address = supervisor.children["viewer"].wait_line("viewer: serving ", 10.0).split()[-1]
+            print(f"dmr: live view on {address} (Foxglove: Open connection > Foxglove WebSocket > {address})", flush=True)
         print(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)", flush=True)
         tty = sys.stdout.isatty()
         while not interrupted.is_set():
@@ -336,6 +339,11 @@ def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument("--converged-std", type=float, default=StartChecks.converged_std, help="hardware: estimate std of v1 to start, m/s")
     parser.add_argument("--yes", action="store_true", help="hardware: start without asking")
     parser.add_argument("--settle", type=float, default=0.0, help="extra seconds between a connected graph and the start")
+    parser.add_argument("--no-view", action="store_true", help="sim, hardware: no viewer (no live view, no scene in the bag)")
+    parser.add_argument("--view-port", type=int, default=View.port, help="sim, hardware: the viewer's WebSocket port (0: a free one)")
+    parser.add_argument(
+        "--view-host", default=View.host, help="sim, hardware: the address the viewer listens on (0.0.0.0: the lab network; see README)"
+    )
     parser.add_argument("--respawn", metavar="NODE,...", help="sim, hardware: nodes to start again when they die")
     parser.add_argument("--respawn-delay", type=float, default=Respawn.delay, help="seconds between a death and the respawn")
 
@@ -372,7 +380,12 @@ def main(argv=None) -> int:
         if not args.respawn_delay >= 0:
             raise ValueError(f"--respawn-delay must be >= 0 s, got {args.respawn_delay}")
         respawn = Respawn(tuple(n for n in (args.respawn or "").split(",") if n), args.respawn_delay)
-        return run(scenario, args.fast, record_dir, not args.no_record, args.domain_id, args.settle, hardware, checks, args.robot, respawn)
+        if not 0 <= args.view_port < 65536:
+            raise ValueError(f"--view-port must be 0..65535, got {args.view_port}")
+        view = None if args.no_view else View(args.view_host, args.view_port)
+        return run(
+            scenario, args.fast, record_dir, not args.no_record, args.domain_id, args.settle, hardware, checks, args.robot, respawn, view
+        )
     except (OSError, ValueError, RuntimeError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2

@@ -31,6 +31,14 @@ class Hardware:
     follower_pose_topic: str = FOLLOWER_POSE.name
 
 
+@dataclass(frozen=True)
+class View:
+    """Where the viewer's Foxglove WebSocket listens (port 0: a free one)."""
+
+    host: str = "127.0.0.1"
+    port: int = 8765
+
+
 def _model(params: DMRParams) -> dict:
     return {f"model.{f.name}": float(getattr(params, f.name)) for f in fields(DMRParams)}
 
@@ -40,11 +48,18 @@ def _section(prefix: str, values: dict) -> dict:
 
 
 def node_parameters(
-    scenario: Scenario, fast: bool, port: str, bag: str | None, hardware: Hardware | None = None, firmware: tuple | None = None
+    scenario: Scenario,
+    fast: bool,
+    port: str,
+    bag: str | None,
+    hardware: Hardware | None = None,
+    firmware: tuple | None = None,
+    view: View | None = View(),
 ) -> dict:
     """{node name: {parameter: value}} for a run of `scenario`: in simulation (the bridge's serial
-    port `port` is dmr_sim's pty link; `firmware` = (ELF, harness) puts the real firmware at the
-    far end instead of the emulator) or on `hardware`; with a recorder writing `bag` unless None."""
+        port `port` is dmr_sim's pty link; `firmware` = (ELF, harness) puts the real firmware at the
+        far end instead of the emulator) or on `hardware`; with a recorder writing `bag` unless None,
+    with a viewer serving `view` unless None."""
     setup = run_setup(scenario)
     lockstep = bool(fast) and hardware is None
     sim_time = {"use_sim_time": lockstep}
@@ -116,5 +131,13 @@ def node_parameters(
             "sync_stamps": lockstep,
         },
         "recorder": {"output": bag or "/dev/null"},
+        "viewer": {
+            "host": view.host if view else "",
+            "port": view.port if view else 0,
+            "polar_origin": list(setup.trajectory.origin),
+            "sync_stamps": lockstep,
+            **_model(nominal),
+        },
     }
-    return {n.name: {**sim_time, **every[n.name]} for n in nodes_for(hardware is not None, record=bag is not None)}
+    running = nodes_for(hardware is not None, record=bag is not None, view=view is not None)
+    return {n.name: {**sim_time, **every[n.name]} for n in running}

@@ -51,6 +51,11 @@ TRUTH_LEADER = Topic("/dmr/ground_truth/leader", "nav_msgs/msg/Odometry")
 TRUTH_FOLLOWER = Topic("/dmr/ground_truth/follower", "nav_msgs/msg/Odometry")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", periodic=False, depth=10)
+# the viewer's scene for RViz and bags (dmr_bringup.scene), and the tracking error it plots:
+# x = x1 - x_d, y = y1 - y_d (m), z = theta1 - theta_d (rad), as ./dmr report
+MARKERS = Topic("/dmr/markers", "visualization_msgs/msg/MarkerArray")
+PATH = Topic("/dmr/path", "nav_msgs/msg/Path", latched=True, periodic=False)
+TRACKING_ERROR = Topic("/dmr/tracking_error", "geometry_msgs/msg/Vector3Stamped")
 START = Topic("/dmr/start", "std_msgs/msg/Empty", latched=True, periodic=False)
 # the start handshake (dmr_common.handshake): each node's matched publishers and subscriptions;
 # graph plumbing like /rosout, so not one of TOPICS (not recorded, not replayed)
@@ -72,6 +77,9 @@ TOPICS = {
         TRUTH_FOLLOWER,
         CLOCK,
         DIAGNOSTICS,
+        MARKERS,
+        PATH,
+        TRACKING_ERROR,
         START,
     )
 }

@@ -1,0 +1,220 @@
+"""`viewer`: the running graph, live in Foxglove, and its scene for RViz and bags.
+
+A Foxglove WebSocket server (foxglove-sdk) on `host`:`port` (127.0.0.1 by default: only this
+machine; 0.0.0.0 opens it to the lab network, to anyone who can reach the port, unauthenticated)
+re-serves every graph topic as it is on DDS: message encoding `cdr`, schema encoding `ros2msg`
+with the full schema text the recorder writes, the subscription's raw bytes, never re-encoded, so
+Foxglove decodes them exactly as from a bag. A slow or stalled client loses its oldest messages
+beyond `client_backlog` (the SDK drops for that client); logging never blocks the graph.
+
+Per leader pose (with the follower pose and the reference of its stamp under `sync_stamps`) it
+draws dmr_bringup.scene and publishes it twice: on DDS as /dmr/markers (MarkerArray, frame
+`world`) with /dmr/tracking_error, and /dmr/path (the plan, once, transient-local), so that the
+recorder keeps them; on the WebSocket as /dmr/scene (foxglove.SceneUpdate) and /tf
+(foxglove.FrameTransforms: world -> leader, world -> follower, leader -> hitch).
+"""
+
+from __future__ import annotations
+
+import foxglove
+from dmr_common.conversions import pose_tuple, quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
+from dmr_common.node import OK, DMRNode, Param, ParameterError, non_negative, positive, status
+from dmr_common.stamp_sync import StampSync
+from dmr_common.topics import (
+    FOLLOWER_POSE,
+    LEADER_POSE,
+    MARKERS,
+    PATH,
+    REFERENCE,
+    TOPICS,
+    TRACKING_ERROR,
+    TRAJECTORY,
+    WORLD_FRAME,
+)
+from foxglove import messages as fg
+from geometry_msgs.msg import Point, PoseStamped, Vector3Stamped
+from nav_msgs.msg import Path
+from rclpy.serialization import deserialize_message
+from visualization_msgs.msg import Marker, MarkerArray
+
+from dmr_dynamics.model import DMRParams
+
+from .bag import message_definition
+from .scene import Scene
+
+SCENE_CHANNEL = "/dmr/scene"
+TRANSFORMS_CHANNEL = "/tf"
+_DECODED = {LEADER_POSE.name: "leader", FOLLOWER_POSE.name: "follower", REFERENCE.name: "reference", TRAJECTORY.name: "plan"}
+_IDENTITY = fg.Pose(position=fg.Vector3(x=0.0, y=0.0, z=0.0), orientation=fg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+_MARKER_TYPES = {"arrow": Marker.ARROW, "cube": Marker.CUBE, "sphere": Marker.SPHERE, "line": Marker.LINE_STRIP}
+
+
+class Viewer(DMRNode):
+    PARAMS = [
+        Param("host", "127.0.0.1", "address the WebSocket server listens on (0.0.0.0: every interface, the lab network)"),
+        Param(
+            "port", 8765, "WebSocket port (0: a free one; the node prints the address)", lambda v: non_negative(v) and v < 65536, "0..65535"
+        ),
+        Param(
+            "client_backlog", 256, "messages buffered per client: a slower client loses the oldest, the graph never waits", positive, "> 0"
+        ),
+        Param("trail_length", 100, "positions in each robot's trail", positive, "> 0"),
+        Param("polar_origin", [0.0, 0.0], "the trajectory's polar origin (x, y), m", lambda v: len(v) == 2, "two numbers"),
+        Param("sync_stamps", False, "pair each leader pose with the follower pose and reference of its own stamp (lockstep)"),
+        Param(
+            "stale_timeout", 0.3, "s: real time, a follower pose or reference this far from the leader's stamp is left out", positive, "> 0"
+        ),
+    ]
+
+    def __init__(self):
+        super().__init__("viewer")
+        cfg = self.cfg
+        self.scene = Scene(self.declare_section("model", DMRParams), cfg["polar_origin"], int(cfg["trail_length"]))
+        stale = cfg["stale_timeout"]
+        self.sync = StampSync(
+            "leader", ("follower", "reference"), exact=cfg["sync_stamps"], timeouts={"follower": stale, "reference": stale}
+        )
+        try:
+            self.server = foxglove.start_server(
+                name="dmr", host=cfg["host"], port=int(cfg["port"]), message_backlog_size=int(cfg["client_backlog"])
+            )
+        except Exception as exc:  # the SDK's own error type; a port in use, an address not ours
+            raise ParameterError(f"parameters 'host', 'port': cannot serve ws://{cfg['host']}:{cfg['port']}: {exc}") from exc
+        self.address = f"ws://{cfg['host']}:{self.server.port}"
+        self.markers_pub = self.publisher(MARKERS)
+        self.path_pub = self.publisher(PATH)
+        self.error_pub = self.publisher(TRACKING_ERROR)
+        self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_CHANNEL)
+        self.transforms_channel = foxglove.channels.FrameTransformsChannel(TRANSFORMS_CHANNEL)
+        self.relayed = 0
+        self.channels = {}
+        for topic in TOPICS.values():
+            schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
+            self.channels[topic.name] = foxglove.Channel(topic.name, schema=schema, message_encoding="cdr")
+            self.create_subscription(topic.msg_class, topic.name, lambda data, t=topic: self._on(t, data), topic.qos(50), raw=True)
+        print(f"viewer: serving {self.address}", flush=True)
+        print(f"viewer: in the Foxglove app: {self.server.app_url()}", flush=True)
+
+    def _on(self, topic, data: bytes):
+        self.channels[topic.name].log(data, log_time=self.get_clock().now().nanoseconds)
+        self.relayed += 1
+        role = _DECODED.get(topic.name)
+        if role == "plan":
+            self._on_plan(deserialize_message(data, topic.msg_class))
+        elif role is not None:
+            msg = deserialize_message(data, topic.msg_class)
+            for step in self.sync.add(role, stamp_seconds(msg.header.stamp), msg):
+                self._draw(step.trigger, step.inputs["follower"], step.inputs["reference"])
+
+    def _on_plan(self, plan):
+        points = [p.transforms[0].translation for p in plan.points if p.transforms]
+        self.scene.set_plan([(q.x, q.y) for q in points])
+        path = Path()
+        path.header.stamp, path.header.frame_id = plan.header.stamp, WORLD_FRAME
+        t0 = stamp_seconds(plan.header.stamp)
+        for p in plan.points:
+            if not p.transforms:
+                continue
+            pose = PoseStamped()
+            pose.header.frame_id = WORLD_FRAME  # on every pose, as RViz and Foxglove want
+            pose.header.stamp = seconds_to_stamp(t0 + p.time_from_start.sec + p.time_from_start.nanosec * 1e-9)
+            pose.pose.position.x, pose.pose.position.y = p.transforms[0].translation.x, p.transforms[0].translation.y
+            pose.pose.orientation = p.transforms[0].rotation
+            path.poses.append(pose)
+        self.path_pub.publish(path)
+
+    def _draw(self, leader, follower, reference):
+        self.scene.set_poses(pose_tuple(leader.pose), pose_tuple(follower.pose) if follower is not None else None)
+        if reference is not None and reference.points and reference.points[0].transforms:
+            t = reference.points[0].transforms[0]
+            self.scene.set_reference((t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation)))
+        stamp = leader.header.stamp
+        shapes = self.scene.shapes()
+        self.markers_pub.publish(_marker_array(shapes, stamp))
+        error = self.scene.tracking_error()
+        if error is not None:
+            msg = Vector3Stamped()
+            msg.header.stamp, msg.header.frame_id = stamp, WORLD_FRAME
+            msg.vector.x, msg.vector.y, msg.vector.z = error
+            self.error_pub.publish(msg)
+        now = self.get_clock().now().nanoseconds
+        when = fg.Timestamp(stamp.sec, stamp.nanosec)
+        self.scene_channel.log(_scene_update(shapes, when), log_time=now)
+        transforms = [
+            fg.FrameTransform(
+                timestamp=when,
+                parent_frame_id=parent,
+                child_frame_id=child,
+                translation=fg.Vector3(x=x, y=y, z=0.0),
+                rotation=_quaternion(yaw),
+            )
+            for parent, child, x, y, yaw in self.scene.frames()
+        ]
+        self.transforms_channel.log(fg.FrameTransforms(transforms=transforms), log_time=now)
+
+    def diagnostics(self):
+        return status("viewer: live view", f"serving {self.address}", OK, relayed=self.relayed, address=self.address)
+
+    def on_shutdown(self):
+        self.server.stop()
+
+
+def _quaternion(yaw):
+    x, y, z, w = yaw_to_quaternion(yaw)
+    return fg.Quaternion(x=x, y=y, z=z, w=w)
+
+
+def _marker_array(shapes, stamp) -> MarkerArray:
+    """The shapes as markers in `world`, after a DELETEALL (a shape that is gone leaves no ghost)."""
+    out = MarkerArray()
+    clear = Marker(action=Marker.DELETEALL)
+    clear.header.frame_id = WORLD_FRAME
+    out.markers.append(clear)
+    ids = {}
+    for s in shapes:
+        m = Marker(ns=s.ns, id=ids.setdefault(s.ns, 0), type=_MARKER_TYPES[s.kind], action=Marker.ADD)
+        ids[s.ns] += 1
+        m.header.stamp, m.header.frame_id = stamp, WORLD_FRAME
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = s.x, s.y, s.z
+        o = m.pose.orientation
+        o.x, o.y, o.z, o.w = yaw_to_quaternion(s.yaw)
+        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in s.size)
+        m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in s.color)
+        m.points = [Point(x=float(x), y=float(y), z=float(s.z)) for x, y in s.points]
+        out.markers.append(m)
+    return out
+
+
+def _scene_update(shapes, when) -> fg.SceneUpdate:
+    """The shapes as Foxglove scene entities, one per namespace, in `world`."""
+    entities = {}
+    for s in shapes:
+        e = entities.setdefault(s.ns, {"cubes": [], "spheres": [], "arrows": [], "lines": []})
+        pose = fg.Pose(position=fg.Vector3(x=s.x, y=s.y, z=s.z), orientation=_quaternion(s.yaw))
+        color = fg.Color(r=s.color[0], g=s.color[1], b=s.color[2], a=s.color[3])
+        size = fg.Vector3(x=float(s.size[0]), y=float(s.size[1]), z=float(s.size[2]))
+        if s.kind == "cube":
+            e["cubes"].append(fg.CubePrimitive(pose=pose, size=size, color=color))
+        elif s.kind == "sphere":
+            e["spheres"].append(fg.SpherePrimitive(pose=pose, size=size, color=color))
+        elif s.kind == "arrow":
+            length, shaft, head = s.size
+            e["arrows"].append(
+                fg.ArrowPrimitive(
+                    pose=pose, shaft_length=0.75 * length, shaft_diameter=shaft, head_length=0.25 * length, head_diameter=head, color=color
+                )
+            )
+        else:
+            points = [fg.Point3(x=float(x), y=float(y), z=float(s.z)) for x, y in s.points]
+            e["lines"].append(
+                fg.LinePrimitive(
+                    type=fg.LinePrimitiveLineType.LineStrip, pose=_IDENTITY, thickness=float(s.size[0]), points=points, color=color
+                )
+            )
+    return fg.SceneUpdate(entities=[fg.SceneEntity(timestamp=when, frame_id=WORLD_FRAME, id=ns, **kinds) for ns, kinds in entities.items()])
+
+
+main = Viewer.main
+
+if __name__ == "__main__":
+    raise SystemExit(main())
