@@ -55,6 +55,7 @@ from .supervisor import LaunchError, Supervisor, ros_environment
 
 DEFAULT_SCENARIO = "trial1_sinusoid"
 REPLAYABLE = [n.name for n in NODES if n.replayable]
+DEFAULT_VIEW = View()
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ def _respawned(name: str, params: dict, count: int) -> dict:
 
 def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: int | None, settle: float,
         hardware: Hardware | None = None, checks: StartChecks = StartChecks(), robot: str = "emulator",
-        respawn: Respawn = Respawn(), view: View | None = View()) -> int:  # fmt: skip
+        respawn: Respawn = Respawn(), view: View | None = DEFAULT_VIEW) -> int:  # fmt: skip
     """One run in `run_dir` (its bag there unless not `record`); 0 when it ran to its end. robot
     "firmware": the leader firmware in simavr at the far end of the link instead of the emulator."""
     run_dir = run_dir.resolve()
