@@ -1,0 +1,58 @@
+import math
+
+import pytest
+
+from dmr_bringup.scene import Scene, hitch_point
+from dmr_dynamics.model import DMRParams
+
+
+def _scene(**kw):
+    return Scene(DMRParams(h1=0.05, h2=0.07), polar_origin=(-1.0, 0.5), **kw)
+
+
+def test_the_links_go_from_the_leader_through_the_hitch_to_the_follower():
+    scene = _scene()
+    th1, th2 = 0.3, -0.4
+    x1, y1 = 1.0, 2.0
+    hx, hy = hitch_point(x1, y1, th1, 0.05)
+    follower = (hx - 0.07 * math.cos(th2), hy - 0.07 * math.sin(th2), th2)
+    scene.set_poses((x1, y1, th1), follower)
+    links = next(s for s in scene.shapes() if s.ns == "hitch" and s.kind == "line")
+    (a, b, c) = links.points
+    assert a == (x1, y1) and c == pytest.approx(follower[:2])
+    assert math.dist(a, b) == pytest.approx(0.05) and math.dist(b, c) == pytest.approx(0.07)
+    # the hitch frame sits h1 behind the leader, in the leader's frame
+    assert ("leader", "hitch", -0.05, 0.0, 0.0) in scene.frames()
+
+
+def test_the_wheels_sit_b_either_side_of_the_leader():
+    scene = _scene()
+    scene.set_poses((0.0, 0.0, math.pi / 2), None)  # heading +y: the wheels are at x = -+b
+    wheels = [s for s in scene.shapes() if s.ns == "leader" and s.kind == "cube" and s.size[0] == pytest.approx(2 * 0.035)]
+    assert sorted(round(w.x, 6) for w in wheels) == [-0.085, 0.085]
+    assert all(abs(w.y) < 1e-12 for w in wheels)
+
+
+def test_an_unseen_pose_keeps_the_last_and_does_not_enter_the_trail():
+    scene = _scene(trail_length=3)
+    for k in range(5):
+        scene.set_poses((0.1 * k, 0.0, 0.0), (0.1 * k - 0.12, 0.0, 0.0))
+    scene.set_poses((math.nan, math.nan, math.nan), None)
+    assert scene.leader == pytest.approx((0.4, 0.0, 0.0))
+    assert [x for x, _ in scene.trails["leader"]] == pytest.approx([0.2, 0.3, 0.4])  # the last 3 only
+
+
+def test_tracking_error_is_measured_minus_desired_with_the_heading_wrapped():
+    scene = _scene()
+    assert scene.tracking_error() is None  # nothing to compare yet
+    scene.set_poses((1.0, 2.0, math.pi - 0.1), None)
+    scene.set_reference((0.9, 2.2, -math.pi + 0.1))
+    ex, ey, eth = scene.tracking_error()
+    assert (ex, ey) == pytest.approx((0.1, -0.2)) and eth == pytest.approx(-0.2)
+
+
+def test_before_any_pose_the_scene_is_the_origin_and_the_plan():
+    scene = _scene()
+    scene.set_plan([(0, 0), (1, 0), (2, 1)])
+    assert {s.ns for s in scene.shapes()} == {"polar_origin", "plan"}
+    assert scene.frames() == []
