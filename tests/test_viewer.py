@@ -9,6 +9,7 @@ import json
 import re
 import struct
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -135,3 +136,30 @@ def test_a_real_client_sees_the_bag_and_a_stalled_one_changes_nothing(tmp_path, 
     # and the scene is in the bag, for Foxglove and RViz without the viewer
     topics = {topic for topic, _, _, _ in read_messages(bag, ["/dmr/markers", "/dmr/path", "/dmr/tracking_error"])}
     assert topics == {"/dmr/markers", "/dmr/path", "/dmr/tracking_error"}
+
+
+def test_replay_with_view_serves_the_bag_and_draws_it_anew(tmp_path, fast_runs):
+    from graph_run import DOMAIN
+
+    bag = fast_runs[1][1]
+    cmd = [sys.executable, "-m", "dmr_bringup.cli", "replay", str(bag), "--view", "--view-port", "0", "--rate", "4",
+           "--domain-id", str(DOMAIN + 8)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            found = re.search(r"live view on (ws://\S+)", line)
+            if found:
+                break
+        assert found, "".join(lines[-30:])
+        _, channels, received = asyncio.run(_clients(found.group(1), asyncio.Event()))
+        lines += proc.stdout.readlines()
+    finally:
+        proc.wait(timeout=120)
+    assert proc.returncode == 0, "".join(lines[-40:])
+    recorded = [data for _, _, data, _ in read_messages(bag, ["/vrpn_mocap/leader/pose"])]
+    poses = [payload for _, payload in received["/vrpn_mocap/leader/pose"]]
+    assert len(poses) > 100 and set(poses) <= set(recorded)
+    assert len(received["/dmr/scene"]) >= len(poses) - 2  # a scene per pose, drawn by the replay's viewer
+    assert channels["/dmr/markers"]["schemaName"] == "visualization_msgs/msg/MarkerArray"

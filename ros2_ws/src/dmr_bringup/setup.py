@@ -13,6 +13,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/scenarios", glob("dmr_bringup/scenarios/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+        ("share/" + package_name + "/layouts", glob("dmr_bringup/layouts/*")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -3,7 +3,9 @@
 Messages go out serialized as recorded (no decode, no re-encode), paced by their log times
 divided by --rate. --clock publishes /clock from bag time (the recorded /clock is then not
 replayed), so nodes with use_sim_time follow the bag. The space bar pauses and resumes when
-attached to a terminal.
+attached to a terminal. --view starts a viewer on the replay (the live view, see viewer_node),
+with the run's model and polar origin from the bag; it draws the scene anew, so the bag's own
+scene topics are not replayed.
 """
 
 from __future__ import annotations
@@ -12,15 +14,19 @@ import argparse
 import os
 import select
 import sys
+import tempfile
 import termios
 import threading
 import time
 import tty
+from pathlib import Path
 
+import yaml
 from dmr_common.topics import Topic
 
-from .bag import check_bag, read_messages
-from .graph import LATCHED
+from .bag import check_bag, read_messages, read_metadata
+from .graph import BY_NAME, LATCHED, outputs
+from .supervisor import LaunchError, Supervisor, ros_environment
 
 
 def _parse_remaps(items):
@@ -182,6 +188,9 @@ def add_arguments(parser):
     parser.add_argument("--loop", action="store_true")
     parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish FROM under the name TO")
     parser.add_argument("--domain-id", type=int)
+    parser.add_argument("--view", action="store_true", help="start a viewer (Foxglove WebSocket) on the replay")
+    parser.add_argument("--view-port", type=int, default=8765, help="--view: the WebSocket port (0: a free one)")
+    parser.add_argument("--view-host", default="127.0.0.1", help="--view: the address it listens on")
     parser.add_argument(
         "--delay", type=float, default=3.0, help="at most this many seconds to wait for every topic's subscribers to be matched"
     )
@@ -199,6 +208,8 @@ def main(argv=None) -> int:
     try:
         remaps = _parse_remaps(args.remap)
         exclude = set(args.exclude_topics) | ({"/clock"} if args.clock else set())
+        if args.view:
+            exclude |= set(outputs("viewer"))  # the viewer draws them anew
         plan = load_plan(args.bag, args.topics, exclude, args.start_offset, args.duration)
     except (OSError, ValueError) as exc:
         print(f"dmr replay: {exc}", file=sys.stderr)
@@ -206,9 +217,34 @@ def main(argv=None) -> int:
     if not plan:
         print("dmr replay: nothing to play in that window of the bag", file=sys.stderr)
         return 2
-    sent = play(plan, args.rate, args.clock, args.loop, remaps, delay=max(args.delay, 0.0))
+    supervisor = None
+    try:
+        if args.view:
+            supervisor = Supervisor(Path(tempfile.mkdtemp(prefix="dmr_replay_view_")), ros_environment(args.domain_id))
+            viewer = supervisor.start(BY_NAME["viewer"], _viewer_parameters(args.bag, args.view_host, args.view_port, args.clock))
+            address = viewer.wait_line("viewer: serving ", 30.0).split()[-1]
+            print(f"dmr replay: live view on {address} (Foxglove: Open connection > Foxglove WebSocket > {address})", flush=True)
+        sent = play(plan, args.rate, args.clock, args.loop, remaps, delay=max(args.delay, 0.0))
+    except LaunchError as exc:
+        print(f"dmr replay: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if supervisor is not None:
+            supervisor.stop_all()
+            supervisor.tidy(0)
     print(f"dmr replay: {sent} messages")
     return 0
+
+
+def _viewer_parameters(bag, host: str, port: int, sim_time: bool) -> dict:
+    """The viewer of the recorded run (its model, polar origin, stamp pairing), serving host:port."""
+    meta = read_metadata(bag, "dmr_run")
+    config = yaml.safe_load(meta["nodes"]) if meta else {}
+    recorded = config.get("viewer") or {
+        **{k: v for k, v in config.get("estimator", {}).items() if k.startswith("model.")},
+        "polar_origin": config.get("controller", {}).get("polar_origin", [0.0, 0.0]),
+    }
+    return {**recorded, "host": host, "port": port, "use_sim_time": sim_time}
 
 
 if __name__ == "__main__":
