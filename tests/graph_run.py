@@ -9,9 +9,11 @@ from pathlib import Path
 DOMAIN = 10 + os.getpid() % 80  # this session's own graph; each launch below adds to it
 
 
-def launch_cmd(tmp_path, domain_offset, *args):
+def launch_cmd(tmp_path, domain_offset, *args, view=False):
+    """The launch command; without the viewer unless `view` (one process less on 2 cores; the
+    viewer's own tests and the graph-description test run it)."""
     return [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--record", str(tmp_path), "--domain-id",
-            str(DOMAIN + domain_offset), "--view-port", "0", *args]  # fmt: skip
+            str(DOMAIN + domain_offset), *(("--view-port", "0") if view else ("--no-view",)), *args]  # fmt: skip
 
 
 def launch(tmp_path, *args, domain_offset=0, timeout=240):

@@ -138,7 +138,7 @@ def test_the_firmware_in_the_graph_tracks_like_the_library(build, tmp_path):
     from dmr_bringup.scenario import load_scenario
 
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "trial2_lane_change", "--robot", "firmware", "--duration", "15",
-           "--record", str(tmp_path), "--domain-id", str(90 + os.getpid() % 9)]  # fmt: skip
+           "--record", str(tmp_path), "--domain-id", str(90 + os.getpid() % 9), "--no-view"]  # fmt: skip
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     bags = list(tmp_path.glob("*.mcap"))
     diagnostics = load(bags[0]).get("/diagnostics", []) if bags else []

@@ -157,7 +157,7 @@ def test_running_graph_matches_its_description(tmp_path, ros, wait_for):
     from dmr_bringup.graph import NODES
 
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--duration", "20", "--record", str(tmp_path),
-           "--domain-id", os.environ["ROS_DOMAIN_ID"]]  # fmt: skip
+           "--domain-id", os.environ["ROS_DOMAIN_ID"], "--view-port", "0"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         for line in proc.stdout:

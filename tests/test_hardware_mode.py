@@ -21,7 +21,7 @@ def commands(path):
 
 def launch_hardware(tmp_path, port, *extra, env=None):
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "hardware", "--port", str(port), "--yes",
-           "--record", str(tmp_path), *extra]  # fmt: skip
+           "--record", str(tmp_path), "--view-port", "0", *extra]  # fmt: skip
     return subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)
 
 

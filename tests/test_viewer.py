@@ -62,12 +62,12 @@ async def _clients(address: str, done):
         return info, channels, received
 
 
-def test_a_real_client_sees_the_bag_and_a_stalled_one_changes_nothing(tmp_path, fast_runs):
+def test_a_real_client_sees_the_bag_and_a_stalled_one_changes_nothing(tmp_path, fast_runs, foxglove_decode):
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import deserialize_message
 
     proc = subprocess.Popen(
-        launch_cmd(tmp_path, 7, "--fast", "--duration", "20"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        launch_cmd(tmp_path, 7, "--fast", "--duration", "20", view=True), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
     lines = []
     try:
@@ -128,14 +128,17 @@ def test_a_real_client_sees_the_bag_and_a_stalled_one_changes_nothing(tmp_path, 
             checked += 1
     assert checked > 100
 
-    # the stalled client changed nothing: the same estimates, bit for bit, as a run without clients
+    # the stalled client changed nothing: the same estimates, bit for bit, as a run without viewer
+    # and clients
     def estimates(path):
         return [data for _, _, data, _ in read_messages(path, ["/dmr/velocity_estimate"])]
 
     assert estimates(bag) == estimates(fast_runs[0][1])
     # and the scene is in the bag, for Foxglove and RViz without the viewer
-    topics = {topic for topic, _, _, _ in read_messages(bag, ["/dmr/markers", "/dmr/path", "/dmr/tracking_error"])}
-    assert topics == {"/dmr/markers", "/dmr/path", "/dmr/tracking_error"}
+    # (decoded by Foxglove's own parsers, as every topic of the bag)
+    decoded = foxglove_decode(bag)
+    assert {"/dmr/markers", "/dmr/path", "/dmr/tracking_error"} <= set(decoded)
+    assert decoded["/dmr/markers"]["count"] == len(recorded)  # one scene per leader pose
 
 
 def test_replay_with_view_serves_the_bag_and_draws_it_anew(tmp_path, fast_runs):

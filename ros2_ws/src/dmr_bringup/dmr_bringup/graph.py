@@ -42,7 +42,8 @@ class NodeSpec:
     publishes: tuple[Topic, ...]
     subscribes: tuple[Topic, ...]
     simulation_only: bool = False  # hardware runs replace it with the real thing
-    ready_line: str = ""  # a line the node prints when the next node may start
+    ready_line: str = ""  # a line the node prints when the nodes that need it may start
+    needs: tuple[str, ...] = ()  # nodes whose ready line this one waits for (when they run) before it starts
     replayable: bool = False  # `launch replay` can run it again on a bag's inputs
 
 
@@ -54,7 +55,6 @@ NODES = (
         "dmr_bringup.recorder",
         (DIAGNOSTICS,),
         tuple(TOPICS.values()),
-        ready_line="recorder: writing",
     ),
     NodeSpec(
         "viewer",
@@ -116,6 +116,7 @@ NODES = (
         "dmr_xbee_bridge.bridge_node",
         (WHEEL_VOLTAGE, DIAGNOSTICS),
         (WHEEL_TORQUE,),
+        needs=("dmr_sim",),  # it opens the pty dmr_sim makes
     ),
 )
 BY_NAME = {n.name: n for n in NODES}

@@ -62,14 +62,21 @@ class Child:
             time.sleep(0.05)
         raise LaunchError(f"node {self.name} did not start within {timeout:.0f} s")
 
-    def stop(self, timeout=8.0):
+    def interrupt(self):
         if self.alive():
             self.popen.send_signal(signal.SIGINT)
-            try:
-                self.popen.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait()
+
+    def stop(self, timeout=8.0):
+        self.interrupt()
+        self.wait(timeout)
+
+    def wait(self, timeout=8.0):
+        """Until it has exited (SIGKILL after `timeout`) and its output is read."""
+        try:
+            self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
         self._thread.join(timeout=2.0)
 
 
@@ -95,11 +102,12 @@ class Supervisor:
 
     def start(self, spec: NodeSpec, params: dict, ready_timeout: float = 30.0) -> Child:
         self._specs[spec.name], self._params[spec.name] = spec, params
+        for name in spec.needs:
+            if name in self.children:
+                self.children[name].wait_line(self._specs[name].ready_line, ready_timeout)
         file = self.work / f"{spec.name}.yaml"
         file.write_text(yaml.safe_dump({spec.name: {"ros__parameters": params}}))
         child = self.children[spec.name] = Child(spec, file, self.env)
-        if spec.ready_line:
-            child.wait_line(spec.ready_line, ready_timeout)
         return child
 
     def kill(self, name: str):
@@ -127,8 +135,18 @@ class Supervisor:
                 self.on_event("warn", f"node {name} respawned (pid {child.popen.pid}, respawn {self.respawns[name]})")
 
     def stop_all(self):
-        for child in reversed(list(self.children.values())):
-            child.stop()
+        """The last started first (the bridge: its 0 V frames), the first started last (the
+        recorder: it records the stop), the rest at once between them."""
+        children = list(reversed(self.children.values()))
+        if children:
+            children[0].stop()
+        middle = children[1:-1]
+        for child in middle:
+            child.interrupt()
+        for child in middle:
+            child.wait()
+        if len(children) > 1:
+            children[-1].stop()
 
     def tidy(self, code: int):
         """The run's working files (pty link, parameter files) go when the run ended cleanly; after a

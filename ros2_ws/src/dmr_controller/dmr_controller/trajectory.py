@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 FAMILIES = ("line", "arc", "sinusoid", "lemniscate", "lane_change", "waypoints")
 
@@ -123,6 +122,8 @@ class Trajectory:
         # th1 unwrapped on the grid so that th1 - th2 is continuous
         th1u = np.unwrap(th1)
         th2 += th1u[0] - th1[0]
+        from scipy.interpolate import CubicHermiteSpline  # here: 0.7 s to import, and most nodes never build a plan
+
         self._th2 = CubicHermiteSpline(t, th2, self._w2(th1u, th2, v, w))
 
     # -------------------------------------------------------------- samples
@@ -296,6 +297,8 @@ class Waypoints(Trajectory):
             raise ValueError("waypoints 'points' must have strictly increasing times")
         if pts[0, 0] > 0 or pts[-1, 0] < duration:
             raise ValueError(f"waypoints must cover [0, duration] = [0, {duration}] s; they cover [{pts[0, 0]}, {pts[-1, 0]}] s")
+        from scipy.interpolate import CubicSpline
+
         self._sx = CubicSpline(pts[:, 0], pts[:, 1], bc_type="natural")
         self._sy = CubicSpline(pts[:, 0], pts[:, 2], bc_type="natural")
         super().__init__(duration, **kw)
