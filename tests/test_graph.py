@@ -59,8 +59,11 @@ def test_bag_holds_every_topic_with_plausible_counts(fast_runs):
     for topic, type_name, _, _ in read_messages(bag):
         assert type_name == TOPICS[topic].type
         counts[topic] = counts.get(topic, 0) + 1
-    for topic in PERIODIC_TOPICS:
+    from dmr_bringup.graph import outputs
+
+    for topic in set(PERIODIC_TOPICS) - set(outputs("viewer")):  # these runs have no viewer (tests/test_viewer.py's has)
         assert 190 <= counts.get(topic, 0) <= 215, (topic, counts)  # 20 s at 10 Hz
+    assert not set(outputs("viewer")) & set(counts)
     assert counts["/dmr/trajectory"] == 1 and counts["/diagnostics"] >= 5
     assert not list(bag.parent.glob(".run_*"))  # a clean run leaves only its bag
 
@@ -101,7 +104,10 @@ def test_bag_opens_with_independent_readers(fast_runs):
 def test_graph_bag_decodes_in_foxglove(fast_runs, foxglove_decode):
     _, bag = fast_runs[0]
     topics = foxglove_decode(bag)
-    assert set(topics) == set(TOPICS)  # every topic of the graph, /dmr/start included
+    from dmr_bringup.graph import outputs
+
+    # every topic of the graph, /dmr/start included (the viewer's: tests/test_viewer.py's bag)
+    assert set(topics) == set(TOPICS) - set(outputs("viewer"))
 
 
 def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):

@@ -1,9 +1,10 @@
 """The full ROS graph: `./dmr bench graph`.
 
 1. --fast speed: a 60 s scenario in lockstep, as a multiple of real time.
-2. Latency in real time: from a pose's stamp to the command frame answering it leaving for the
-   serial port (the bridge stamps what it sent with the stamp of the measurement it answers;
-   the recorder logs its arrival), p50 and p99.
+2. The latency budget per hop, p50 / p90 / p99: in real time, from a pose's stamp to the
+   estimate, the torque and the command frame written to the serial port (each stamped with the
+   pose's stamp; the recorder logs their arrival); in lockstep, the wall time from a period's
+   /clock to each of those, at a probe subscriber.
 3. Recorder drops at the graph's full rate: messages per periodic topic against the periods run.
 4. The live view's cost: the same --fast run without the viewer (--no-view), with it, with a
    WebSocket client reading every channel, and with one that subscribes to every channel and
@@ -21,8 +22,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from dmr_common.topics import CLOCK, LEADER_POSE, TOPICS, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
+from rclpy.serialization import deserialize_message
 
-from dmr_bringup.analysis import load
 from dmr_bringup.bag import read_messages
 from dmr_bringup.recorder import PERIODIC_TOPICS
 
@@ -97,18 +99,65 @@ def latency_and_drops(tmp):
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
 
     wall, bag = launch(Path(tmp) / "rt", "--duration", "20")
-    msgs = load(bag)
-    arrivals = {}
-    for topic, _, _data, log_time in read_messages(bag, topics=["/dmr/wheel_voltage_cmd"]):
-        arrivals.setdefault(topic, []).append(log_time * 1e-9)
-    volts = msgs["/dmr/wheel_voltage_cmd"]
-    poses = {round(t, 6) for t, _ in msgs["/vrpn_mocap/leader/pose"]}
-    latency = [log - stamp for (stamp, _), log in zip(volts, arrivals["/dmr/wheel_voltage_cmd"]) if round(stamp, 6) in poses]
-    latency = np.array(latency) * 1e3
-    print(
-        f"real time, pose stamp -> command frame sent: n {len(latency)}, p50 {np.percentile(latency, 50):.1f} ms, "
-        f"p99 {np.percentile(latency, 99):.1f} ms"
-    )
+    arrivals = {t: {} for t in HOPS}
+    for topic, _, data, log_time in read_messages(bag, topics=HOPS):
+        stamp = deserialize_message(data, TOPICS[topic].msg_class).header.stamp
+        arrivals[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, log_time * 1e-9)
+    origin = {s: s * 1e-9 for s in arrivals[LEADER_POSE.name]}
+    print("real time, latency budget per hop (the stamp of the mocap pose -> arrival at the recorder, which adds one DDS hop):")
+    print_hops(origin, arrivals)
+
+    print("lockstep, wall time per period (-> arrival at a probe subscriber after the period's /clock):")
+    lockstep_hops(Path(tmp) / "hops")
+
+
+HOPS = [LEADER_POSE.name, VELOCITY_ESTIMATE.name, WHEEL_TORQUE.name, WHEEL_VOLTAGE.name]  # along the loop
+
+
+def print_hops(origin: dict, arrivals: dict):
+    """p50 / p90 / p99 of each event after the period's origin, and of each hop after the one before."""
+    previous = None
+    for topic in HOPS:
+        common = [s for s in origin if s in arrivals[topic] and (previous is None or s in arrivals[previous])]
+        total = np.array([arrivals[topic][s] - origin[s] for s in common]) * 1e3
+        hop = np.array([arrivals[topic][s] - (arrivals[previous][s] if previous else origin[s]) for s in common]) * 1e3
+        p = lambda x: " / ".join(f"{np.percentile(x, q):5.1f}" for q in (50, 90, 99))  # noqa: E731
+        print(f"  {topic:28s} n {len(common):4d}  since origin p50/p90/p99 {p(total)} ms   this hop {p(hop)} ms")
+        previous = topic
+
+
+def lockstep_hops(out):
+    import os
+
+    import rclpy
+
+    os.environ["ROS_DOMAIN_ID"] = "96"
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init()
+    node = rclpy.create_node("dmr_bench_hops")
+    arrivals = {t: {} for t in [CLOCK.name, *HOPS]}
+
+    def on(topic):
+        def record(msg):
+            stamp = msg.clock if topic == CLOCK.name else msg.header.stamp
+            arrivals[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, time.monotonic())
+
+        return record
+
+    for topic in arrivals:
+        node.create_subscription(TOPICS[topic].msg_class, topic, on(topic), TOPICS[topic].qos(100))
+    cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--fast", "--duration", "30", "--no-view", "--no-record",
+           "--domain-id", "96"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    while proc.poll() is None:
+        rclpy.spin_once(node, timeout_sec=0.01)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    clock = arrivals.pop(CLOCK.name)
+    stamps = sorted(clock)[5:-5]
+    period = np.diff([clock[s] for s in stamps]) * 1e3
+    print_hops({s: clock[s] for s in stamps}, arrivals)
+    print(f"  period: p50 {np.percentile(period, 50):.1f} ms, p90 {np.percentile(period, 90):.1f} ms")
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ class Recorder(DMRNode):
             if topic.name in cfg["exclude"] or (only and topic.name not in only):
                 continue
             # raw: the bytes as they came, never decoded; a deep queue, so that a burst is not dropped
-            self.create_subscription(topic.msg_class, topic.name, lambda data, t=topic: self._on_message(t, data), topic.qos(200), raw=True)
+            self.subscribe(topic, lambda data, t=topic: self._on_message(t, data), raw=True, depth=200)
         self.create_timer(cfg["flush_period"], self.bag.flush, clock=self.steady_clock)
         self.get_logger().info(f"recording to {cfg['output']}")
         print(f"recorder: writing {cfg['output']}", flush=True)

@@ -24,6 +24,7 @@ LINK_COLOR = (0.4, 0.4, 0.4, 1.0)
 PLAN_COLOR = (0.2, 0.7, 0.2, 0.8)
 REFERENCE_COLOR = (0.9, 0.1, 0.1, 1.0)
 ORIGIN_COLOR = (0.5, 0.1, 0.6, 1.0)
+PLAN_POINTS = 150
 BODY_HEIGHT = 0.04
 WHEEL_WIDTH = 0.02
 
@@ -76,7 +77,11 @@ class Scene:
                 self.trails[name].append(pose[:2])
 
     def set_plan(self, points):
-        self.plan = tuple((float(x), float(y)) for x, y in points)
+        """The plan's leader positions, at most PLAN_POINTS of them (a point per period is far more
+        than a line on screen needs, and it goes into every scene message)."""
+        points = [(float(x), float(y)) for x, y in points]
+        step = max(1, math.ceil(len(points) / PLAN_POINTS))
+        self.plan = tuple(points[::step] + ([points[-1]] if (len(points) - 1) % step else []))
 
     def set_reference(self, pose):
         self.reference = tuple(pose)

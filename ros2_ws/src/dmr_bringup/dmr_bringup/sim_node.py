@@ -13,7 +13,9 @@ dmr_sim publishes /clock and the truth for t_k, waits for the command frame that
 in answer (its sequence number is k mod 256: a late answer to an earlier period, after a node
 restarted, is applied as the robot would but does not end the wait), then integrates the plant
 over T with it and moves on: as fast as the graph can go, and the same inputs give the same run.
-Before the first period it waits for /dmr/start.
+Before the first period it waits for /dmr/start. The serial link has a thread of its own that
+sleeps on the port's file descriptor: a frame is read the moment it is written, and in lockstep
+the next period starts the moment the last one is integrated (no timer on that path).
 
 Faults (`faults`: a JSON list of the scenario's robot and link faults, times from /dmr/start):
 the plant's (wheel_slip, stall, battery_sag, push) and the link's, which the emulator applies to
@@ -26,6 +28,8 @@ delayed frame still answers its period (the robot keeps what it applied), so the
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
 
 from dmr_common.conversions import seconds_to_stamp, yaw_to_quaternion
@@ -106,21 +110,23 @@ class DMRSim(DMRNode):
                 faults=[f for f in faults if f.TYPE in LINK_FAULTS],
                 seed=cfg["seed"],
             )
-            self.create_timer(0.01, self._poll, clock=self.steady_clock)
         self.get_logger().info(f"robot serial port: {self.port.path}")
         print(f"dmr_sim: serial port {self.port.path}", flush=True)  # the launcher waits for this line
 
         self.pub_leader = self.publisher(TRUTH_LEADER)
         self.pub_follower = self.publisher(TRUTH_FOLLOWER)
         self.started = False
+        self._started, self._stopping = threading.Event(), threading.Event()
         self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
             self.clock_pub = self.publisher(CLOCK)
             self.period = 1.0 / cfg["control_rate_hz"]
             self.tick = 0
             self._publish_clock(0.0)
-            self.create_timer(0.005, self._lockstep, clock=self.steady_clock)
-        else:
+        if not cfg["firmware_elf"]:  # the firmware robot reads its own port
+            self._link = threading.Thread(target=self._serial_loop, name="serial link", daemon=True)
+            self._link.start()
+        if not cfg["lockstep"]:
             self._wall_start = time.monotonic()
             self.create_timer(1.0 / cfg["physics_rate_hz"], self._realtime_step)
             self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_truth)
@@ -137,6 +143,18 @@ class DMRSim(DMRNode):
             self.get_logger().info("start")
             self._start = self.plant.t
         self.started = True
+        self._started.set()
+
+    def _serial_loop(self):
+        """The link's thread: lockstep periods once started, else the port read as frames come."""
+        try:
+            while not self._stopping.is_set():
+                if self.cfg["lockstep"] and self._started.is_set():
+                    self._lockstep()
+                else:
+                    self._poll(0.05)
+        except SystemExit as exc:  # the plant folded up (logged): the node is over, and says so by its exit code
+            os._exit(exc.code if isinstance(exc.code, int) else 3)
 
     def fault_time(self) -> float:
         """Seconds since /dmr/start on the plant's clock (the robot's own time), -inf before."""
@@ -147,6 +165,7 @@ class DMRSim(DMRNode):
         self._replug()
         if self.unplugged:
             self.emulator.check_watchdog()
+            self._stopping.wait(min(timeout, 0.01))  # no port to sleep on
         else:
             self.emulator.poll(timeout)
 
@@ -182,12 +201,11 @@ class DMRSim(DMRNode):
         self.clock_pub.publish(Clock(clock=seconds_to_stamp(t)))
 
     def _lockstep(self):
-        """One period per call once started: truth for t_k out, wait for the answer, integrate."""
-        if not self.started:
-            return
+        """One period: truth for t_k out, wait for the answer, integrate."""
         t = self.tick * self.period
         if 0 < self.cfg["end_time"] < t - 1e-9:
-            return  # the run is over: hold, so that every run records the same periods
+            self._stopping.wait(0.05)  # the run is over: hold, so that every run records the same periods
+            return
         self._sequences.clear()
         spoiled_before = self._spoiled
         answer = P.lockstep_sequence(t, self.cfg["control_rate_hz"])
@@ -198,8 +216,8 @@ class DMRSim(DMRNode):
         self._publish_clock(t)
         self._publish_truth(t)
         deadline = time.monotonic() + self.cfg["frame_timeout"]
-        while not answered():
-            self._poll(0.005)
+        while not answered() and not self._stopping.is_set():
+            self._poll(0.05)  # wakes as soon as the port has bytes
             if time.monotonic() > deadline:
                 self.get_logger().error(
                     f"no command frame for t = {t:.2f} s within {self.cfg['frame_timeout']} s: integrating with 0 V",
@@ -254,6 +272,9 @@ class DMRSim(DMRNode):
         )
 
     def on_shutdown(self):
+        self._stopping.set()
+        if hasattr(self, "_link"):
+            self._link.join(timeout=2.0)
         self.port.close()
 
 

@@ -36,6 +36,8 @@ class Child:
         self.name = spec.name
         self.lines = []
         cmd = [sys.executable, "-u", "-m", spec.module, "--ros-args", "--params-file", str(params_file)]
+        if spec.name in os.environ.get("DMR_PROFILE", "").split(","):  # a developer's look inside: cProfile to ./dmr_profile_NAME.prof
+            cmd[2:2] = ["-m", "cProfile", "-o", f"dmr_profile_{spec.name}.prof"]
         self.popen = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True
         )  # our Ctrl-C reaches the children through us, in order

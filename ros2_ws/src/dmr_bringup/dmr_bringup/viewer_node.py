@@ -16,6 +16,8 @@ recorder keeps them; on the WebSocket as /dmr/scene (foxglove.SceneUpdate) and /
 
 from __future__ import annotations
 
+import functools
+
 import foxglove
 from dmr_common.conversions import pose_tuple, quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
 from dmr_common.node import OK, DMRNode, Param, ParameterError, non_negative, positive, status
@@ -91,7 +93,7 @@ class Viewer(DMRNode):
         for topic in TOPICS.values():
             schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
             self.channels[topic.name] = foxglove.Channel(topic.name, schema=schema, message_encoding="cdr")
-            self.create_subscription(topic.msg_class, topic.name, lambda data, t=topic: self._on(t, data), topic.qos(50), raw=True)
+            self.subscribe(topic, lambda data, t=topic: self._on(t, data), raw=True, depth=50)
         print(f"viewer: serving {self.address}", flush=True)
         print(f"viewer: in the Foxglove app: {self.server.app_url()}", flush=True)
 
@@ -159,6 +161,17 @@ class Viewer(DMRNode):
         self.server.stop()
 
 
+# a point of the plan or a trail is drawn in many messages: made once (most of a scene's cost)
+@functools.lru_cache(maxsize=8192)
+def _point(x, y, z) -> Point:
+    return Point(x=float(x), y=float(y), z=float(z))
+
+
+@functools.lru_cache(maxsize=8192)
+def _point3(x, y, z) -> fg.Point3:
+    return fg.Point3(x=float(x), y=float(y), z=float(z))
+
+
 def _quaternion(yaw):
     x, y, z, w = yaw_to_quaternion(yaw)
     return fg.Quaternion(x=x, y=y, z=z, w=w)
@@ -180,7 +193,7 @@ def _marker_array(shapes, stamp) -> MarkerArray:
         o.x, o.y, o.z, o.w = yaw_to_quaternion(s.yaw)
         m.scale.x, m.scale.y, m.scale.z = (float(v) for v in s.size)
         m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in s.color)
-        m.points = [Point(x=float(x), y=float(y), z=float(s.z)) for x, y in s.points]
+        m.points = [_point(x, y, s.z) for x, y in s.points]
         out.markers.append(m)
     return out
 
@@ -205,7 +218,7 @@ def _scene_update(shapes, when) -> fg.SceneUpdate:
                 )
             )
         else:
-            points = [fg.Point3(x=float(x), y=float(y), z=float(s.z)) for x, y in s.points]
+            points = [_point3(x, y, s.z) for x, y in s.points]
             e["lines"].append(
                 fg.LinePrimitive(
                     type=fg.LinePrimitiveLineType.LineStrip, pose=_IDENTITY, thickness=float(s.size[0]), points=points, color=color

@@ -56,3 +56,13 @@ def test_before_any_pose_the_scene_is_the_origin_and_the_plan():
     scene.set_plan([(0, 0), (1, 0), (2, 1)])
     assert {s.ns for s in scene.shapes()} == {"polar_origin", "plan"}
     assert scene.frames() == []
+
+
+def test_a_long_plan_is_drawn_with_at_most_plan_points_from_start_to_end():
+    from dmr_bringup.scene import PLAN_POINTS
+
+    scene = _scene()
+    plan = [(0.01 * i, math.sin(0.01 * i)) for i in range(601)]
+    scene.set_plan(plan)
+    assert len(scene.plan) <= PLAN_POINTS + 1 and scene.plan[0] == plan[0] and scene.plan[-1] == plan[-1]
+    assert set(scene.plan) <= set(plan)

@@ -28,6 +28,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -103,6 +104,11 @@ def from_parameter(value):
     return value
 
 
+REPORT_FAST, REPORT_SLOW = 0.05, 1.0  # s between checks of the matched counts (the start handshake)
+NO_PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+NO_SUBSCRIPTION_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
 class DMRNode(Node):
     """rclpy Node with the DMR conventions; subclasses set PARAMS and override diagnostics()."""
 
@@ -117,8 +123,8 @@ class DMRNode(Node):
         # the start handshake: matched counts on /dmr/ready when they change (on the steady clock:
         # a sim-time node reports before there is a /clock)
         self._ready_pub = self.publisher(READY)
-        self._reported = None
-        self.create_timer(0.05, self._report_matching, clock=self.steady_clock)
+        self._reported, self._unchanged = None, 0
+        self._report_timer = self.create_timer(REPORT_FAST, self._report_matching, clock=self.steady_clock)
 
     # ------------------------------------------------------------------ parameters
     def declare_section(self, prefix: str, cls, defaults=None, skip=()):
@@ -144,12 +150,17 @@ class DMRNode(Node):
             raise ParameterError(f"parameters '{prefix}.*': {exc}") from exc
 
     # ------------------------------------------------------------------ topics and time
+    # No QoS event handlers (rclpy adds two per publisher and subscription, and the executor walks
+    # them on every wake: a third of a lockstep period went there). A QoS mismatch shows as a
+    # topic the start handshake names as unmatched instead.
     def publisher(self, topic: Topic):
-        return self.create_publisher(topic.msg_class, topic.name, topic.qos())
+        return self.create_publisher(topic.msg_class, topic.name, topic.qos(), event_callbacks=NO_PUBLISHER_EVENTS)
 
-    def subscribe(self, topic: Topic, callback, name: str | None = None):
-        """Subscribe `topic` (under `name` when remapped by a parameter)."""
-        subscription = self.create_subscription(topic.msg_class, name or topic.name, callback, topic.qos())
+    def subscribe(self, topic: Topic, callback, name: str | None = None, raw: bool = False, depth: int | None = None):
+        """Subscribe `topic` (under `name` when remapped by a parameter; `raw`: the CDR bytes)."""
+        subscription = self.create_subscription(
+            topic.msg_class, name or topic.name, callback, topic.qos(depth), event_callbacks=NO_SUBSCRIPTION_EVENTS, raw=raw
+        )
         self._inputs = [*getattr(self, "_inputs", []), subscription]
         return subscription
 
@@ -165,10 +176,17 @@ class DMRNode(Node):
         return [s.topic_name for s in getattr(self, "_inputs", []) if s.get_publisher_count() == 0]
 
     def _report_matching(self):
+        """Check at REPORT_FAST while the counts change, at REPORT_SLOW once they have held for a
+        second (every wake of a node costs the loop time: this one is not on its path)."""
         matched = handshake.counts(self.publishers, self.subscriptions)
         if matched != self._reported:
-            self._reported = matched
+            self._reported, self._unchanged = matched, 0
             self._ready_pub.publish(handshake.report(self.get_name(), matched))
+            self._report_timer.timer_period_ns = int(REPORT_FAST * 1e9)
+        else:
+            self._unchanged += 1
+            if self._unchanged * REPORT_FAST >= 1.0:
+                self._report_timer.timer_period_ns = int(REPORT_SLOW * 1e9)
 
     def now(self) -> float:
         """The node clock in seconds (simulated time when use_sim_time is on)."""
