@@ -62,7 +62,7 @@ NODES = (
         "viewer",
         "dmr_bringup.viewer_node",
         (MARKERS, PATH, TRACKING_ERROR, DIAGNOSTICS),
-        tuple(TOPICS.values()),
+        (LEADER_POSE, FOLLOWER_POSE, REFERENCE, TRAJECTORY),  # the scene's inputs; the rest while a client wants them
     ),
     NodeSpec(
         "dmr_sim",

@@ -4,7 +4,9 @@ A Foxglove WebSocket server (foxglove-sdk) on `host`:`port` (127.0.0.1 by defaul
 machine; 0.0.0.0 opens it to the lab network, to anyone who can reach the port, unauthenticated)
 re-serves every graph topic as it is on DDS: message encoding `cdr`, schema encoding `ros2msg`
 with the full schema text the recorder writes, the subscription's raw bytes, never re-encoded, so
-Foxglove decodes them exactly as from a bag. A slow or stalled client loses its oldest messages
+Foxglove decodes them exactly as from a bag. Every topic is advertised; the node subscribes on DDS
+to what the scene needs (SCENE_INPUTS) and to the rest only while a client subscribes to it
+(as foxglove_bridge does: no client, no cost). A slow or stalled client loses its oldest messages
 beyond `client_backlog` (the SDK drops for that client); logging never blocks the graph.
 
 Per leader pose (with the follower pose and the reference of its stamp under `sync_stamps`) it
@@ -17,10 +19,12 @@ recorder keeps them; on the WebSocket as /dmr/scene (foxglove.SceneUpdate) and /
 from __future__ import annotations
 
 import functools
+import queue
+from collections import Counter
 
 import foxglove
 from dmr_common.conversions import pose_tuple, quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
-from dmr_common.node import OK, DMRNode, Param, ParameterError, non_negative, positive, status
+from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.stamp_sync import StampSync
 from dmr_common.topics import (
     FOLLOWER_POSE,
@@ -42,8 +46,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 from dmr_dynamics.model import DMRParams
 
 from .bag import message_definition
+from .graph import BY_NAME
 from .scene import Scene
 
+SCENE_INPUTS = BY_NAME["viewer"].subscribes  # leader and follower pose, reference, plan
 SCENE_CHANNEL = "/dmr/scene"
 TRANSFORMS_CHANNEL = "/tf"
 _DECODED = {LEADER_POSE.name: "leader", FOLLOWER_POSE.name: "follower", REFERENCE.name: "reference", TRAJECTORY.name: "plan"}
@@ -76,9 +82,17 @@ class Viewer(DMRNode):
         self.sync = StampSync(
             "leader", ("follower", "reference"), exact=cfg["sync_stamps"], timeouts={"follower": stale, "reference": stale}
         )
+        self._view_requests = queue.SimpleQueue()  # (topic, +1 | -1) from the server's thread
+        self._watchers = Counter()  # topic -> clients subscribed
+        self._view_relays = {}  # topic -> the DDS subscription serving the clients (beyond SCENE_INPUTS)
+        self._view_guard = self.create_guard_condition(self._update_relays)  # wakes the executor for it
         try:
             self.server = foxglove.start_server(
-                name="dmr", host=cfg["host"], port=int(cfg["port"]), message_backlog_size=int(cfg["client_backlog"])
+                name="dmr",
+                host=cfg["host"],
+                port=int(cfg["port"]),
+                message_backlog_size=int(cfg["client_backlog"]),
+                server_listener=_Wanted(self._view_requests, self._view_guard),
             )
         except Exception as exc:  # the SDK's own error type; a port in use, an address not ours
             raise ParameterError(f"parameters 'host', 'port': cannot serve ws://{cfg['host']}:{cfg['port']}: {exc}") from exc
@@ -93,13 +107,34 @@ class Viewer(DMRNode):
         for topic in TOPICS.values():
             schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
             self.channels[topic.name] = foxglove.Channel(topic.name, schema=schema, message_encoding="cdr")
+        for topic in SCENE_INPUTS:
             self.subscribe(topic, lambda data, t=topic: self._on(t, data), raw=True, depth=50)
         print(f"viewer: serving {self.address}", flush=True)
         print(f"viewer: in the Foxglove app: {self.server.app_url()}", flush=True)
 
-    def _on(self, topic, data: bytes):
+    def _update_relays(self):
+        """Subscribe on DDS what some client wants, drop what none wants any more (executor thread)."""
+        while not self._view_requests.empty():
+            topic, change = self._view_requests.get()
+            self._watchers[topic] += change
+        for name, n in self._watchers.items():
+            if name not in TOPICS or any(t.name == name for t in SCENE_INPUTS):
+                continue  # our own channels (/dmr/scene, /tf), or subscribed anyway
+            if n > 0 and name not in self._view_relays:
+                topic = TOPICS[name]
+                self._view_relays[name] = self.create_subscription(
+                    topic.msg_class, name, lambda data, t=topic: self._relay(t, data), topic.qos(50), raw=True,
+                    event_callbacks=NO_SUBSCRIPTION_EVENTS,
+                )  # fmt: skip
+            elif n <= 0 and name in self._view_relays:
+                self.destroy_subscription(self._view_relays.pop(name))
+
+    def _relay(self, topic, data: bytes):
         self.channels[topic.name].log(data, log_time=self.get_clock().now().nanoseconds)
         self.relayed += 1
+
+    def _on(self, topic, data: bytes):
+        self._relay(topic, data)
         role = _DECODED.get(topic.name)
         if role == "plan":
             self._on_plan(deserialize_message(data, topic.msg_class))
@@ -155,7 +190,10 @@ class Viewer(DMRNode):
         self.transforms_channel.log(fg.FrameTransforms(transforms=transforms), log_time=now)
 
     def diagnostics(self):
-        return status("viewer: live view", f"serving {self.address}", OK, relayed=self.relayed, address=self.address)
+        watched = sorted(t for t, n in self._watchers.items() if n > 0)
+        return status(
+            "viewer: live view", f"serving {self.address}", OK, relayed=self.relayed, address=self.address, watched=" ".join(watched)
+        )
 
     def on_shutdown(self):
         self.server.stop()
@@ -170,6 +208,21 @@ def _point(x, y, z) -> Point:
 @functools.lru_cache(maxsize=8192)
 def _point3(x, y, z) -> fg.Point3:
     return fg.Point3(x=float(x), y=float(y), z=float(z))
+
+
+class _Wanted(foxglove.websocket.ServerListener):
+    """The server's subscribe / unsubscribe events, handed to the executor's thread."""
+
+    def __init__(self, wanted: queue.SimpleQueue, guard):
+        self.wanted, self.guard = wanted, guard
+
+    def on_subscribe(self, client, channel):
+        self.wanted.put((channel.topic, 1))
+        self.guard.trigger()
+
+    def on_unsubscribe(self, client, channel):
+        self.wanted.put((channel.topic, -1))
+        self.guard.trigger()
 
 
 def _quaternion(yaw):
