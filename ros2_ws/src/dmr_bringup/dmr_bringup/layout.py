@@ -1,6 +1,6 @@
 """The Foxglove layout shipped with DMR (layouts/dmr.json beside this module), built with
-foxglove.layouts: a 3D panel on the scene (/dmr/markers, drawn the same from a bag and live; the
-viewer's /dmr/scene and the plan as /dmr/path are listed, hidden: the markers draw the same), plots of the tracking
+foxglove.layouts: a 3D panel on the scene (/dmr/markers and /dmr/path, the same from a bag and live; the
+viewer's /dmr/scene is listed, hidden: it draws the same; the plan is /dmr/path), plots of the tracking
 errors, the voltages and the velocity estimate against the truth with its 2-sigma band (the user
 script layouts/estimate_band.ts), and the diagnostics.
 
@@ -39,7 +39,7 @@ def build() -> fl.Layout:
             follow_tf=WORLD_FRAME,
             topics={
                 MARKERS.name: fl.BaseRendererRosMarkerTopicSettings(visible=True),
-                PATH.name: fl.BaseRendererPosesTopicSettings(visible=False),  # the plan is in the markers too
+                PATH.name: fl.BaseRendererPosesTopicSettings(visible=True, type="line"),  # the plan (not in the markers)
                 SCENE_CHANNEL: fl.BaseRendererSceneUpdateTopicSettings(visible=False),
             },
         ),

@@ -103,6 +103,7 @@ class Viewer(DMRNode):
         self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_CHANNEL)
         self.transforms_channel = foxglove.channels.FrameTransformsChannel(TRANSFORMS_CHANNEL)
         self.relayed = 0
+        self._markers = {}  # see _marker_array
         self.channels = {}
         for topic in TOPICS.values():
             schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
@@ -167,13 +168,15 @@ class Viewer(DMRNode):
             self.scene.set_reference((t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation)))
         stamp = leader.header.stamp
         shapes = self.scene.shapes()
-        self.markers_pub.publish(_marker_array(shapes, stamp))
+        self.markers_pub.publish(_marker_array(shapes, stamp, self._markers))
         error = self.scene.tracking_error()
         if error is not None:
             msg = Vector3Stamped()
             msg.header.stamp, msg.header.frame_id = stamp, WORLD_FRAME
             msg.vector.x, msg.vector.y, msg.vector.z = error
             self.error_pub.publish(msg)
+        if not (self.scene_channel.has_sinks() or self.transforms_channel.has_sinks()):
+            return  # nobody watches: no Foxglove scene to build
         now = self.get_clock().now().nanoseconds
         when = fg.Timestamp(stamp.sec, stamp.nanosec)
         self.scene_channel.log(_scene_update(shapes, when), log_time=now)
@@ -230,18 +233,30 @@ def _quaternion(yaw):
     return fg.Quaternion(x=x, y=y, z=z, w=w)
 
 
-def _marker_array(shapes, stamp) -> MarkerArray:
-    """The shapes as markers in `world`, after a DELETEALL (a shape that is gone leaves no ghost)."""
+def _marker_array(shapes, stamp, cache: dict) -> MarkerArray:
+    """The shapes but the plan as markers in `world`, after a DELETEALL (a shape that is gone
+    leaves no ghost).
+    `cache`: (namespace, id) -> the Marker drawn there last time, updated in place (a message's
+    constructor costs more than the drawing)."""
     out = MarkerArray()
-    clear = Marker(action=Marker.DELETEALL)
-    clear.header.frame_id = WORLD_FRAME
+    clear = cache.get(None)
+    if clear is None:
+        clear = cache[None] = Marker(action=Marker.DELETEALL)
+        clear.header.frame_id = WORLD_FRAME
     out.markers.append(clear)
     ids = {}
     for s in shapes:
-        m = Marker(ns=s.ns, id=ids.setdefault(s.ns, 0), type=_MARKER_TYPES[s.kind], action=Marker.ADD)
+        if s.ns == "plan":
+            continue  # /dmr/path draws it (latched, once): not in every period's message
+        key = (s.ns, ids.setdefault(s.ns, 0))
         ids[s.ns] += 1
-        m.header.stamp, m.header.frame_id = stamp, WORLD_FRAME
-        m.pose.position.x, m.pose.position.y, m.pose.position.z = s.x, s.y, s.z
+        m = cache.get(key)
+        if m is None:
+            m = cache[key] = Marker(ns=s.ns, id=key[1], action=Marker.ADD)
+            m.header.frame_id = WORLD_FRAME
+        m.type = _MARKER_TYPES[s.kind]
+        m.header.stamp = stamp
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = float(s.x), float(s.y), float(s.z)
         o = m.pose.orientation
         o.x, o.y, o.z, o.w = yaw_to_quaternion(s.yaw)
         m.scale.x, m.scale.y, m.scale.z = (float(v) for v in s.size)
