@@ -32,7 +32,7 @@ def _protobuf_class(schema_b64: str, name: str):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
 
-async def _clients(address: str, done):
+async def _clients(address: str):
     """A reading client (leader pose and scene) and a stalled one (everything, never read)."""
     async with (
         websockets.connect(address, subprotocols=[SUBPROTOCOL]) as reader,
@@ -58,37 +58,36 @@ async def _clients(address: str, done):
                     received[wanted[sub]].append((log_time, msg[13:]))
         except websockets.ConnectionClosed:
             pass  # the run ended and the viewer stopped
-        done.set()
         return info, channels, received
+
+
+def _run_with_clients(cmd, address_pattern):
+    """Run `cmd`, the clients on the address its output names; (address, what the clients saw)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            found = re.search(address_pattern, line)
+            if found:
+                break
+        assert found, "".join(lines[-30:])
+        seen = asyncio.run(_clients(found.group(1)))
+        lines += proc.stdout.readlines()
+    finally:
+        proc.wait(timeout=120)
+    assert proc.returncode == 0, "".join(lines[-40:])
+    return found.group(1), seen
 
 
 def test_a_real_client_sees_the_bag_and_a_stalled_one_changes_nothing(tmp_path, fast_runs, foxglove_decode):
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import deserialize_message
 
-    proc = subprocess.Popen(
-        launch_cmd(tmp_path, 7, "--fast", "--duration", "20", view=True), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    address, (info, channels, received) = _run_with_clients(
+        launch_cmd(tmp_path, 7, "--fast", "--duration", "20", view=True), r"viewer: serving (ws://\S+)"
     )
-    lines = []
-    try:
-        for line in proc.stdout:
-            lines.append(line)
-            found = re.search(r"viewer: serving (ws://\S+)", line)
-            if found:
-                break
-        assert found, "".join(lines[-30:])
-        address = found.group(1)
-        assert address.startswith("ws://127.0.0.1:")  # only this machine unless --view-host says otherwise
-
-        async def run():
-            done = asyncio.Event()
-            return await _clients(address, done)
-
-        info, channels, received = asyncio.run(run())
-        lines += proc.stdout.readlines()
-    finally:
-        proc.wait(timeout=120)
-    assert proc.returncode == 0, "".join(lines[-40:])
+    assert address.startswith("ws://127.0.0.1:")  # only this machine unless --view-host says otherwise
     bag = sorted(Path(tmp_path).glob("*.mcap"))[0]
 
     # what Foxglove is told: the ROS 2 schema text the bag holds, CDR on the wire
@@ -147,20 +146,7 @@ def test_replay_with_view_serves_the_bag_and_draws_it_anew(tmp_path, fast_runs):
     bag = fast_runs[1][1]
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "replay", str(bag), "--view", "--view-port", "0", "--rate", "4",
            "--domain-id", str(DOMAIN + 8)]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-    try:
-        for line in proc.stdout:
-            lines.append(line)
-            found = re.search(r"live view on (ws://\S+)", line)
-            if found:
-                break
-        assert found, "".join(lines[-30:])
-        _, channels, received = asyncio.run(_clients(found.group(1), asyncio.Event()))
-        lines += proc.stdout.readlines()
-    finally:
-        proc.wait(timeout=120)
-    assert proc.returncode == 0, "".join(lines[-40:])
+    _, (_, channels, received) = _run_with_clients(cmd, r"live view on (ws://\S+)")
     recorded = [data for _, _, data, _ in read_messages(bag, ["/vrpn_mocap/leader/pose"])]
     poses = [payload for _, payload in received["/vrpn_mocap/leader/pose"]]
     assert len(poses) > 100 and set(poses) <= set(recorded)
