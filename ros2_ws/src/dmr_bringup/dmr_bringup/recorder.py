@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 
 from dmr_common.node import OK, DMRNode, Param, positive, status
-from dmr_common.topics import TOPICS
+from dmr_common.topics import TOPICS, WRITER_HISTORY
 
 from .bag import BagWriter, qos_yaml
 
@@ -40,8 +40,8 @@ class Recorder(DMRNode):
         for topic in TOPICS.values():
             if topic.name in cfg["exclude"] or (only and topic.name not in only):
                 continue
-            # raw: the bytes as they came, never decoded; a deep queue, so that a burst is not dropped
-            self.subscribe(topic, lambda data, t=topic: self._on_message(t, data), raw=True, depth=200)
+            # raw: the bytes as they came, never decoded; as deep a queue as the writers keep, so that a burst is not dropped
+            self.subscribe(topic, lambda data, t=topic: self._on_message(t, data), raw=True, depth=WRITER_HISTORY)
         self.create_timer(cfg["flush_period"], self.bag.flush, clock=self.steady_clock)
         self.get_logger().info(f"recording to {cfg['output']}")
         print(f"recorder: writing {cfg['output']}", flush=True)

@@ -66,7 +66,9 @@ class DMRSim(DMRNode):
         Param("publish_rate_hz", 100.0, "real time: ground-truth messages per second", positive, "> 0"),
         Param("substep", 0.01, "RK4 sub-step of the plant, s", positive, "> 0"),
         Param("end_time", 0.0, "lockstep: stop advancing once simulated time reaches this (0: never)", lambda v: v >= 0, ">= 0"),
-        Param("frame_timeout", 2.0, "lockstep: wall seconds to wait for a command frame before giving up (0 V)", positive, "> 0"),
+        # long: the one wall-clock rule in lockstep, so a run that hits it is no longer the same run;
+        # it is for a node that died (and is respawning), never for a slow machine
+        Param("frame_timeout", 10.0, "lockstep: wall seconds to wait for a command frame before giving up (0 V)", positive, "> 0"),
         Param("firmware_elf", "", "the leader firmware's ELF to run in simavr instead of the emulator (real time only)"),
         Param("firmware_harness", "", "the simavr harness that runs firmware_elf (firmware/sim)"),
         Param("watchdog", P.FIRMWARE_WATCHDOG, "firmware watchdog: seconds without a valid frame before the motors stop", positive, "> 0"),

@@ -154,7 +154,7 @@ class DMRNode(Node):
     # them on every wake: a third of a lockstep period went there). A QoS mismatch shows as a
     # topic the start handshake names as unmatched instead.
     def publisher(self, topic: Topic):
-        return self.create_publisher(topic.msg_class, topic.name, topic.qos(), event_callbacks=NO_PUBLISHER_EVENTS)
+        return self.create_publisher(topic.msg_class, topic.name, topic.qos(writer=True), event_callbacks=NO_PUBLISHER_EVENTS)
 
     def subscribe(self, topic: Topic, callback, name: str | None = None, raw: bool = False, depth: int | None = None):
         """Subscribe `topic` (under `name` when remapped by a parameter; `raw`: the CDR bytes)."""

@@ -15,6 +15,9 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
+WRITER_HISTORY = 1000  # samples a writer keeps for a slow reliable reader (100 s of a 10 Hz topic)
+
+
 @dataclass(frozen=True)
 class Topic:
     name: str
@@ -27,11 +30,16 @@ class Topic:
     def msg_class(self):
         return message_class(self.type)
 
-    def qos(self, depth: int | None = None):
-        """Reliable; transient-local for latched topics. Publishers and subscribers alike."""
+    def qos(self, depth: int | None = None, writer: bool = False):
+        """Reliable; transient-local for latched topics. A writer of a volatile topic keeps
+        WRITER_HISTORY samples: a reader that falls behind (the recorder on a loaded machine, while
+        lockstep runs at 40 periods a second) still gets every one; the default 20 lost messages
+        from bags under load."""
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         durability = DurabilityPolicy.TRANSIENT_LOCAL if self.latched else DurabilityPolicy.VOLATILE
+        if writer and not self.latched:
+            depth = WRITER_HISTORY
         depth = depth or (1 if self.latched else self.depth)
         return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
