@@ -63,6 +63,7 @@ NODES = (
         "dmr_bringup.viewer_node",
         (MARKERS, PATH, TRACKING_ERROR, DIAGNOSTICS),
         (LEADER_POSE, FOLLOWER_POSE, REFERENCE, TRAJECTORY),  # the scene's inputs; the rest while a client wants them
+        ready_line="viewer: serving ",  # then its ws:// address
     ),
     NodeSpec(
         "dmr_sim",

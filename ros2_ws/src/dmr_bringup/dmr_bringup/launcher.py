@@ -156,8 +156,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         mode = "lockstep" if fast else "real time"
         print(f"dmr: graph connected {connected:.1f} s after its processes started", flush=True)
         if view is not None:
-            address = supervisor.children["viewer"].wait_line("viewer: serving ", 10.0).split()[-1]
-            print(f"dmr: live view on {address} (Foxglove: Open connection > Foxglove WebSocket > {address})", flush=True)
+            supervisor.children["viewer"].announce_view("dmr")
         print(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)", flush=True)
         tty = sys.stdout.isatty()
         while not interrupted.is_set():

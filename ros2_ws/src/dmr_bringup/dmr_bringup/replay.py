@@ -26,6 +26,7 @@ from dmr_common.topics import Topic
 
 from .bag import check_bag, read_messages, read_metadata
 from .graph import BY_NAME, LATCHED, outputs
+from .run_config import View
 from .supervisor import LaunchError, Supervisor, ros_environment
 
 
@@ -189,8 +190,8 @@ def add_arguments(parser):
     parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish FROM under the name TO")
     parser.add_argument("--domain-id", type=int)
     parser.add_argument("--view", action="store_true", help="start a viewer (Foxglove WebSocket) on the replay")
-    parser.add_argument("--view-port", type=int, default=8765, help="--view: the WebSocket port (0: a free one)")
-    parser.add_argument("--view-host", default="127.0.0.1", help="--view: the address it listens on")
+    parser.add_argument("--view-port", type=int, default=View.port, help="--view: the WebSocket port (0: a free one)")
+    parser.add_argument("--view-host", default=View.host, help="--view: the address it listens on")
     parser.add_argument(
         "--delay", type=float, default=3.0, help="at most this many seconds to wait for every topic's subscribers to be matched"
     )
@@ -222,8 +223,7 @@ def main(argv=None) -> int:
         if args.view:
             supervisor = Supervisor(Path(tempfile.mkdtemp(prefix="dmr_replay_view_")), ros_environment(args.domain_id))
             viewer = supervisor.start(BY_NAME["viewer"], _viewer_parameters(args.bag, args.view_host, args.view_port, args.clock))
-            address = viewer.wait_line("viewer: serving ", 30.0).split()[-1]
-            print(f"dmr replay: live view on {address} (Foxglove: Open connection > Foxglove WebSocket > {address})", flush=True)
+            viewer.announce_view("dmr replay")
         sent = play(plan, args.rate, args.clock, args.loop, remaps, delay=max(args.delay, 0.0))
     except LaunchError as exc:
         print(f"dmr replay: {exc}", file=sys.stderr)

@@ -33,7 +33,7 @@ class LaunchError(RuntimeError):
 
 class Child:
     def __init__(self, spec: NodeSpec, params_file: Path, env: dict):
-        self.name = spec.name
+        self.name, self.spec = spec.name, spec
         self.lines = []
         cmd = [sys.executable, "-u", "-m", spec.module, "--ros-args", "--params-file", str(params_file)]
         if spec.name in os.environ.get("DMR_PROFILE", "").split(","):  # a developer's look inside: cProfile to ./dmr_profile_NAME.prof
@@ -67,6 +67,12 @@ class Child:
     def interrupt(self):
         if self.alive():
             self.popen.send_signal(signal.SIGINT)
+
+    def announce_view(self, prog: str, timeout: float = 30.0) -> str:
+        """The viewer's address, from its ready line, printed with how to open it in Foxglove."""
+        address = self.wait_line(self.spec.ready_line, timeout).split()[-1]
+        print(f"{prog}: live view on {address} (Foxglove: Open connection > Foxglove WebSocket > {address})", flush=True)
+        return address
 
     def stop(self, timeout=8.0):
         self.interrupt()

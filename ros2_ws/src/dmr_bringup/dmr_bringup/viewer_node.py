@@ -110,7 +110,7 @@ class Viewer(DMRNode):
             self.channels[topic.name] = foxglove.Channel(topic.name, schema=schema, message_encoding="cdr")
         for topic in SCENE_INPUTS:
             self.subscribe(topic, lambda data, t=topic: self._on(t, data), raw=True, depth=50)
-        print(f"viewer: serving {self.address}", flush=True)
+        print(f"{BY_NAME['viewer'].ready_line}{self.address}", flush=True)  # the launcher reads the address here
         print(f"viewer: in the Foxglove app: {self.server.app_url()}", flush=True)
 
     def _update_relays(self):
