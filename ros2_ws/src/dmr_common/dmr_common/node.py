@@ -151,8 +151,8 @@ class DMRNode(Node):
 
     # ------------------------------------------------------------------ topics and time
     # No QoS event handlers (rclpy adds two per publisher and subscription, and the executor walks
-    # them on every wake: a third of a lockstep period went there). A QoS mismatch shows as a
-    # topic the start handshake names as unmatched instead.
+    # them on every wake: without them a lockstep period took 15 % less here). A QoS mismatch shows
+    # as a topic the start handshake names as unmatched instead.
     def publisher(self, topic: Topic):
         return self.create_publisher(topic.msg_class, topic.name, topic.qos(writer=True), event_callbacks=NO_PUBLISHER_EVENTS)
 
