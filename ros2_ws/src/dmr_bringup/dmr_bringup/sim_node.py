@@ -117,7 +117,6 @@ class DMRSim(DMRNode):
 
         self.pub_leader = self.publisher(TRUTH_LEADER)
         self.pub_follower = self.publisher(TRUTH_FOLLOWER)
-        self.started = False
         self._started, self._stopping = threading.Event(), threading.Event()
         self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
@@ -141,10 +140,9 @@ class DMRSim(DMRNode):
             self._spoiled += 1  # a frame reached the robot, spoiled or late: it answers its period
 
     def _on_start(self, _msg):
-        if not self.started:
+        if not self._started.is_set():
             self.get_logger().info("start")
             self._start = self.plant.t
-        self.started = True
         self._started.set()
 
     def _serial_loop(self):
@@ -258,7 +256,7 @@ class DMRSim(DMRNode):
         hitch = abs(math.remainder(self.plant.q[3] - self.plant.q[2], 2 * math.pi))
         return status(
             "dmr_sim: plant",
-            "simulating" if self.started or not self.cfg["lockstep"] else "waiting for /dmr/start",
+            "simulating" if self._started.is_set() or not self.cfg["lockstep"] else "waiting for /dmr/start",
             OK if hitch < 1.2 else WARN,
             hardware_id=self.port.path,
             sim_time=f"{self.plant.t:.2f}",

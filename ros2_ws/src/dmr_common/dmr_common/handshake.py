@@ -50,8 +50,8 @@ def parse(msg: DiagnosticStatus) -> dict[tuple[str, str], int]:
 
 
 class Handshake:
-    """The starter's side: collects the reports and says what is not matched yet. `own`: the
-    starter's own publishers and subscriptions, a party too (the launcher publishes /dmr/start,
+    """The starter's side: collects the reports and says what is not matched yet. `publishers`,
+    `subscriptions`: the starter's own, a party too (the launcher publishes /dmr/start,
     replay the bag's topics)."""
 
     def __init__(self, node, publishers=(), subscriptions=()):
