@@ -11,10 +11,13 @@ import time
 
 import pytest
 
-# Before anything imports rclpy: a domain of our own (so parallel runs and other launches on
-# this machine cannot hear us) and discovery limited to this host.
+from dmr_bringup.supervisor import ros_environment
+
+# Before any DDS participant exists: a domain of our own (so parallel runs and other launches on
+# this machine cannot hear us), discovery limited to this host, the graph's transports.
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+ros_environment(None)
 os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
 
 

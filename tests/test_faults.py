@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
-from dmr_common.topics import DIAGNOSTICS, LEADER_POSE, TRACKED_POSES, TRUTH_LEADER, WHEEL_VOLTAGE
+from dmr_common.topics import DIAGNOSTICS, LEADER_POSE, REFERENCE, TRACKED_POSES, TRUTH_LEADER, WHEEL_VOLTAGE
 from graph_run import launch
 
 from dmr_bringup.analysis import load, series
@@ -139,6 +139,14 @@ def realtime(tmp_path_factory):
 
 
 RECORDER_KILLED = 18.0
+RESUMED_WITHIN = 6.0  # s from the estimator's kill (at 8 s) to tracking again
+
+
+def run_start(msgs):
+    """The wall-clock stamp of the run's t = 0 (a reference's stamp less its time from start)."""
+    stamp, ref = msgs[REFERENCE.name][0]
+    tfs = ref.points[0].time_from_start
+    return stamp - (tfs.sec + tfs.nanosec * 1e-9)
 
 
 def test_unplug_stops_the_robot_and_the_bridge_reconnects(realtime):
@@ -160,17 +168,23 @@ def test_a_killed_estimator_stops_the_robot_and_comes_back(realtime):
     msgs = load(bag)
     events = diagnostics(msgs, "launcher: supervisor")
     assert [m.split(" (")[0] for _, _, m in events] == ["fault: node estimator killed", "node estimator died", "node estimator respawned"]
-    killed = events[0][0]
-    after = [(t, m) for t, m in msgs[WHEEL_VOLTAGE.name] if t > killed]
-    first_zero = next(t for t, m in after if not any(m.effort))
+    killed, respawned = events[0][0], events[2][0]
+    volts = msgs[WHEEL_VOLTAGE.name]
+    first_zero = next(t for t, m in volts if t > killed and not any(m.effort))
     assert first_zero - killed <= 0.5  # 0 V at the robot within 0.5 s
-    truth = [t for t, _ in msgs[TRUTH_LEADER.name] if killed - 1 < t < killed + 2]
-    assert np.max(np.diff(truth)) < 0.1  # the recorder kept the other topics meanwhile
-    s = series(bag)
-    late = window(s, 16.0, RECORDER_KILLED - 0.3)  # a respawn takes its delay (1 s), a process start, a re-convergence: ~6 s
-    assert np.all(np.abs(s["u_r"][late]) + np.abs(s["u_l"][late]) > 0)
+    for topic in (TRUTH_LEADER, LEADER_POSE):  # the live nodes went on, the dead one's publishers too
+        stamps = [t for t, _ in msgs[topic.name] if killed - 1 < t < respawned + 1]
+        assert np.max(np.diff(stamps)) < 0.3, (topic.name, np.max(np.diff(stamps)))
+    # back by itself: a respawn delay (1 s), a process start, a re-convergence
+    resumed = next(t for t, m in volts if t > respawned and any(m.effort))
+    assert resumed - killed < RESUMED_WITHIN, resumed - killed
+    s = series(bag, msgs)
+    start = run_start(msgs)
+    tracking = window(s, resumed - start + 1.0, RECORDER_KILLED - 0.3)
+    assert tracking.sum() >= 20 and np.all(np.abs(s["u_r"][tracking]) + np.abs(s["u_l"][tracking]) > 0)
     error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])  # grown while the robots stood, then caught up
-    assert error[window(s, 17.0, RECORDER_KILLED - 0.3)].mean() < 0.5 * error[window(s, 8.0, 16.0)].max()
+    stood = window(s, killed - start, resumed - start)
+    assert error[window(s, resumed - start + 2.0, RECORDER_KILLED - 0.3)].mean() < 0.5 * error[stood].max()
 
 
 def test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers(realtime):

@@ -127,12 +127,11 @@ def print_hops(origin: dict, arrivals: dict):
 
 
 def lockstep_hops(out):
-    import os
-
     import rclpy
 
-    os.environ["ROS_DOMAIN_ID"] = "96"
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from dmr_bringup.supervisor import ros_environment
+
+    ros_environment(96)
     rclpy.init()
     node = rclpy.create_node("dmr_bench_hops")
     arrivals = {t: {} for t in [CLOCK.name, *HOPS]}

@@ -159,7 +159,11 @@ def simulate(scenario: Scenario, plant_substep: float = PLANT_SUBSTEP) -> SimRes
         velocity = (v1, w1) if scenario.estimator == "ideal" else source.update(t, obs, measured, voltage)
         ref = traj.sample(t)
         tracked = source.tracked(obs)
-        tau = controller.step(tracked, velocity, ref, T)[0] if tracked is not None else (0.0, 0.0)
+        tau = (
+            controller.step(tracked, velocity, ramp.reference(t, ref, tracked.leader, controller.origin), T)[0]
+            if tracked is not None
+            else (0.0, 0.0)
+        )
         tau = ramp(t, tau, active=tracked is not None)
         vr, vl, _ = motor.voltages(tau[0], tau[1], velocity[0], velocity[1]) if tuple(tau) != (0.0, 0.0) else (0.0, 0.0, False)
         voltage = (vr, vl)

@@ -203,9 +203,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if not args.rate > 0:
         parser.error("--rate must be > 0")
-    if args.domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    environment = ros_environment(args.domain_id)
     try:
         remaps = _parse_remaps(args.remap)
         exclude = set(args.exclude_topics) | ({"/clock"} if args.clock else set())
@@ -221,7 +219,7 @@ def main(argv=None) -> int:
     supervisor = None
     try:
         if args.view:
-            supervisor = Supervisor(Path(tempfile.mkdtemp(prefix="dmr_replay_view_")), ros_environment(args.domain_id))
+            supervisor = Supervisor(Path(tempfile.mkdtemp(prefix="dmr_replay_view_")), environment)
             viewer = supervisor.start(BY_NAME["viewer"], _viewer_parameters(args.bag, args.view_host, args.view_port, args.clock))
             viewer.announce_view("dmr replay")
         sent = play(plan, args.rate, args.clock, args.loop, remaps, delay=max(args.delay, 0.0))

@@ -90,10 +90,19 @@ class Child:
 
 def ros_environment(domain_id: int | None) -> dict:
     """The children's environment (and ours, for the launcher's own node): the domain, discovery on
-    this host only unless the caller's environment says otherwise, unbuffered output."""
+    this host only and Fast DDS over UDP only unless the caller's environment says otherwise,
+    unbuffered output.
+
+    Why not Fast DDS's shared-memory transport (its default beside UDP): a process killed while
+    it holds a lock of its shared-memory port blocks every writer to it until the port's health
+    check gives up. Measured here (a subscriber SIGKILLed 25 times beside a 200 Hz publisher,
+    2-core host under load): publish() blocked for up to 3.0 s with shared memory, 12 ms at most
+    over UDP; in a CI run the mocap and the bridge both froze 2.6 s when the estimator was
+    killed. A dead node must not stall the live ones."""
     if domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(domain_id)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
     return {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 

@@ -196,3 +196,16 @@ def test_simulate_shorter_than_the_transient_prints_no_nan(capsys):
     assert main(["simulate", "trial1_sinusoid", "--duration", "12"]) == 0
     out = capsys.readouterr().out
     assert "e_rms steady" in out and "95 % ellipse" in out and "nan" not in out.lower()
+
+
+def test_after_a_long_stop_the_robots_catch_up_without_saturating():
+    """Leader occluded 5 s: 0 V, the reference runs 0.7 m ahead; resumed, the law is shown the
+    reference at most catch_up from the leader (base.ResumeRamp). On the whole error it saturated
+    both wheels and swung the heading 0.7 rad past the reference."""
+    s = run("trial1_sinusoid", duration=24.0, faults=[{"type": "occlusion", "at": 8.0, "duration": 5.0, "body": "leader"}]).series
+    error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])
+    after = s["t"] >= 13.0
+    assert error[after].max() > 0.6  # it did fall far behind
+    assert np.all(np.abs(np.stack([s["u_r"], s["u_l"]])[:, after]) < 4.5)
+    assert np.abs(np.remainder(s["th1"] - s["th1_d"] + np.pi, 2 * np.pi) - np.pi)[after].max() < 0.4
+    assert error[s["t"] >= 19.0].max() < 0.07  # and caught up

@@ -16,7 +16,7 @@ import numpy as np
 from dmr_dynamics.model import DMRModel
 from dmr_dynamics.model import wrap_angle as wrap
 
-from .trajectory import RefSample
+from .trajectory import RefSample, reference_sample
 
 
 @dataclass(frozen=True)
@@ -28,27 +28,58 @@ class Observation:
 
 
 RESUME_RAMP = 1.0  # s over which the torque is brought back in after a stop
+CATCH_UP = 0.1  # m: after a stop the law sees the reference at most this far from the leader
 
 
 class ResumeRamp:
-    """The torque after a stop: while control is off (the estimator lost the robots, an input
-    was stale) the torque is zero; when it resumes, the law's torque is scaled from 0 to 1 over
-    `duration` s, so that the error that grew meanwhile does not come back as one command jump.
-    The first start is not ramped (the run starts with the robots on the reference). A gap of
-    more than `max_gap` s between calls (no inputs came: the estimator died) is a stop too."""
+    """Control after a stop (beyond the paper, which never stops). While control is off (the
+    estimator lost the robots, an input was stale) the torque is zero; a gap of more than
+    `max_gap` s between calls (no inputs came: the estimator died) is a stop too. When control
+    resumes, two things keep the error that grew meanwhile from coming back as a violent
+    command:
 
-    def __init__(self, duration: float = RESUME_RAMP, max_gap: float = math.inf):
-        self.duration, self.max_gap = duration, max_gap
+    - the torque is scaled from 0 to 1 over `duration` s (no command jump);
+    - the reference the law tracks is drawn towards the leader, to at most `catch_up` m from it
+      (its velocities and headings untouched), until the leader is within `catch_up` of the real
+      reference. The laws are tuned for errors of centimetres: after a 5 s stop on the shipped
+      sinusoid the error is 0.7 m, and the law on it saturates both wheels and then swings the
+      leader's heading 0.7 rad past the reference with +-5 V reversals, which in the graph (poses
+      late by a period) made the estimator's gate lose the robots again. Drawn in, the leader
+      closes the gap at the pace of a 0.1 m error.
+
+    The first start is neither ramped nor drawn in (the run starts with the robots on the
+    reference)."""
+
+    def __init__(self, duration: float = RESUME_RAMP, max_gap: float = math.inf, catch_up: float = CATCH_UP):
+        self.duration, self.max_gap, self.catch_up = duration, max_gap, catch_up
         self._controlled = False  # has it ever controlled
         self._stopped = False
+        self._catching_up = False
         self._resumed_at = None
         self._last = None
 
-    def __call__(self, t: float, tau, active: bool) -> tuple:
-        gap = self._last is not None and t - self._last > self.max_gap
-        self._last = t
-        if gap and self._controlled:
+    def _note(self, t: float):
+        if self._last is not None and t - self._last > self.max_gap and self._controlled:
             self._stopped, self._resumed_at = True, None
+        self._last = t
+
+    def reference(self, t: float, ref: RefSample, leader, origin) -> RefSample:
+        """The reference for the law at time t, given the leader's measured (x1, y1, th1)."""
+        self._note(t)
+        if not (self._stopped or self._catching_up):
+            return ref
+        ex, ey = ref.x - leader[0], ref.y - leader[1]
+        error = math.hypot(ex, ey)
+        self._catching_up = error > self.catch_up
+        if not self._catching_up:
+            return ref
+        k = self.catch_up / error
+        return reference_sample(
+            ref.t, leader[0] + k * ex, leader[1] + k * ey, ref.th1, ref.v1, ref.w1, ref.v1_dot, ref.w1_dot, ref.th2, ref.w2, origin
+        )
+
+    def __call__(self, t: float, tau, active: bool) -> tuple:
+        self._note(t)
         if not active:
             self._stopped = self._controlled
             self._resumed_at = None

@@ -6,7 +6,8 @@ a frame the estimator's innovation gate rejected never reaches the torque. Stale
 inputs (poses or estimate older than `input_timeout`, no reference yet, a malformed message) and
 an estimator that is not tracking (empty poses) give zero torque (the bridge's stop: 0 V) and an
 error on /diagnostics, never a guess; when control resumes the torque ramps in over
-`resume_ramp` s (base.ResumeRamp). With `sync_stamps` (lockstep simulation) a step waits for the
+`resume_ramp` s and the law sees the reference at most `catch_up` m from the leader until it has
+caught up (base.ResumeRamp). With `sync_stamps` (lockstep simulation) a step waits for the
 poses and reference of the estimate's own stamp.
 
 The torque message (sensor_msgs/JointState, `right_wheel`, `left_wheel`: effort in N m, and
@@ -27,7 +28,7 @@ from sensor_msgs.msg import JointState
 from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
 
 from . import CONTROLLERS, default_config, make_controller
-from .base import RESUME_RAMP, Observation, ResumeRamp
+from .base import CATCH_UP, RESUME_RAMP, Observation, ResumeRamp
 from .messages import from_point
 
 
@@ -39,6 +40,7 @@ class ControllerNode(DMRNode):
         Param("input_timeout", 0.3, "s: older poses or estimates give zero torque", positive, "> 0"),
         Param("sync_stamps", False, "wait for poses and reference of the estimate's stamp (lockstep simulation)"),
         Param("resume_ramp", RESUME_RAMP, "s over which the torque ramps back in after a stop", positive, "> 0"),
+        Param("catch_up", CATCH_UP, "m: after a stop, the law sees the reference at most this far from the leader", positive, "> 0"),
     ]
 
     def __init__(self):
@@ -60,7 +62,7 @@ class ControllerNode(DMRNode):
             timeouts={"poses": timeout, "reference": timeout},
         )
         # estimates further apart than input_timeout: the bridge has sent 0 V meanwhile, a stop
-        self.ramp = ResumeRamp(cfg["resume_ramp"], max_gap=timeout)
+        self.ramp = ResumeRamp(cfg["resume_ramp"], max_gap=timeout, catch_up=cfg["catch_up"])
         self.steps = 0
         self.zero_reason = "no estimate yet"
         self._last_estimate = None
@@ -93,7 +95,7 @@ class ControllerNode(DMRNode):
                 values = (*obs.leader, *obs.follower, v, w)
                 if not all(math.isfinite(x) for x in values):
                     raise ValueError("non-finite pose or estimate")
-                out, _ = self.law.step(obs, (v, w), ref, self.dt)
+                out, _ = self.law.step(obs, (v, w), self.ramp.reference(t, ref, obs.leader, self.law.origin), self.dt)
                 tau = (float(out[0]), float(out[1]))
                 if not all(math.isfinite(x) for x in tau):
                     tau, reason = (0.0, 0.0), "the control law returned a non-finite torque"
