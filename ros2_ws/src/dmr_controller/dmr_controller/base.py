@@ -58,6 +58,10 @@ class ResumeRamp:
         self._resumed_at = None
         self._last = None
 
+    @property
+    def catching_up(self) -> bool:
+        return self._catching_up
+
     def _note(self, t: float):
         if self._last is not None and t - self._last > self.max_gap and self._controlled:
             self._stopped, self._resumed_at = True, None

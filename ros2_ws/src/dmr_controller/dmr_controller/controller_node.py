@@ -123,7 +123,7 @@ class ControllerNode(DMRNode):
         if self.zero_reason:
             level, message = ERROR, f"zero torque: {self.zero_reason}"
         else:
-            level, message = OK, "controlling"
+            level, message = OK, "controlling (catching up after a stop)" if self.ramp.catching_up else "controlling"
         return status(f"controller: {self.cfg['controller']}", message, level, steps=self.steps, incomplete_inputs=self.sync.incomplete)
 
 

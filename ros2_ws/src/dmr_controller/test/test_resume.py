@@ -59,6 +59,6 @@ def test_after_a_stop_the_law_sees_the_reference_at_most_catch_up_from_the_leade
     )
     assert math.hypot(drawn.x - ORIGIN[0], drawn.y - ORIGIN[1]) == pytest.approx(drawn.rho)  # its polar form is its own
     ramp(5.0, TAU, active=True)
-    assert ramp.reference(5.1, REF, behind(0.3), ORIGIN) is not REF  # still catching up
-    assert ramp.reference(5.2, REF, behind(0.08), ORIGIN) is REF  # caught up ...
+    assert ramp.reference(5.1, REF, behind(0.3), ORIGIN) is not REF and ramp.catching_up  # still catching up
+    assert ramp.reference(5.2, REF, behind(0.08), ORIGIN) is REF and not ramp.catching_up  # caught up ...
     assert ramp.reference(5.3, REF, behind(0.5), ORIGIN) is REF  # ... and the real reference from then on
