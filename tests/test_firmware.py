@@ -129,23 +129,40 @@ def test_the_bridge_drives_the_firmware(build, spawn, ros, api_mode, tmp_path):
 
 
 def test_the_firmware_in_the_graph_tracks_like_the_library(build, tmp_path):
-    build()  # skips where the tools are missing
     """./dmr launch sim --robot firmware: dmr_sim drives the plant with the voltages the firmware
     applies (simavr, real time); the tracking stays within the bound the emulator's graph run is
     held to (test_graph), the PWM quantisation (23.5 mV) being the difference in the robot."""
+    build()  # skips where the tools are missing
     from dmr_bringup.analysis import bag_metrics, load
     from dmr_bringup.closed_loop import simulate
+    from dmr_bringup.firmware_robot import AVR_LAG_LIMIT, AVR_LAGGING
     from dmr_bringup.scenario import load_scenario
 
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "trial2_lane_change", "--robot", "firmware", "--duration", "15",
            "--record", str(tmp_path), "--domain-id", str(90 + os.getpid() % 9), "--no-view"]  # fmt: skip
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    # stopped as soon as dmr_sim says the AVR lost real time: on such a machine there is nothing to judge
+    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out, lagging = [], None
+    hung = threading.Timer(180, run.kill)  # the launch's own limit, as subprocess.run's timeout was
+    hung.start()
+    try:
+        for line in run.stdout:
+            out.append(line)
+            if AVR_LAGGING in line and lagging is None:
+                lagging = line.strip()
+                run.send_signal(signal.SIGINT)
+        run.wait(timeout=30)
+    finally:
+        hung.cancel()
+        if run.poll() is None:
+            run.kill()
+            run.wait()
     bags = list(tmp_path.glob("*.mcap"))
-    diagnostics = load(bags[0]).get("/diagnostics", []) if bags else []
+    diagnostics = load(bags[0]).get("/diagnostics", []) if bags and lagging is None else []
     lag = max((float(kv.value) for _, a in diagnostics for st in a.status for kv in st.values if kv.key == "avr_lag"), default=0.0)
-    if lag > 0.1:  # simavr lost a control period against the wall clock: not a real-time loop, nothing to judge
-        pytest.skip(f"the simulated AVR fell {lag:.2f} s behind the wall clock on this machine (simavr needs a core of its own)")
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    if lagging or lag > AVR_LAG_LIMIT:  # simavr lost a control period against the wall clock: not a real-time loop
+        pytest.skip(lagging or f"{AVR_LAGGING}: {lag:.2f} s behind the wall clock (simavr needs a core of its own)")
+    assert run.returncode == 0, "".join(out)[-5000:]
     (bag,) = bags
     graph = bag_metrics(bag, transient=7.5)["e_rms"]
     library = simulate(load_scenario("trial2_lane_change").with_(duration=15.0)).metrics["e_rms"]

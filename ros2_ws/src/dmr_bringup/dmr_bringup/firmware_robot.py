@@ -34,6 +34,10 @@ def build_firmware(out: Path, api_mode: str = "2") -> tuple[Path, Path]:
     return out / "dmr_leader.elf", out / "dmr_avr_harness"
 
 
+AVR_LAG_LIMIT = 0.1  # s: an AVR further behind the wall clock has lost a control period
+AVR_LAGGING = "the simulated AVR fell behind real time"  # dmr_sim's warning, once
+
+
 class FirmwareRobot:
     def __init__(self, elf: str, harness: str, link: str):
         self.proc = subprocess.Popen([harness, elf, str(SUPPLY_V)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -44,7 +44,7 @@ from dmr_dynamics.plant import PLANT_FAULTS, Plant, PlantEffects
 from dmr_xbee_bridge import protocol as P
 from dmr_xbee_bridge.robot_emulator import LINK_FAULTS, PtyPort, RobotEmulator, SerialPort, Unplug
 
-from .firmware_robot import FirmwareRobot
+from .firmware_robot import AVR_LAG_LIMIT, AVR_LAGGING, FirmwareRobot
 
 
 class DMRSim(DMRNode):
@@ -90,6 +90,7 @@ class DMRSim(DMRNode):
         self._start = None  # plant time at /dmr/start: fault times count from it
         self.unplugs = [f for f in faults if isinstance(f, Unplug)]
         self.unplugged = False
+        self._lag_reported = False
 
         self.frames = 0
         self._sequences, self._spoiled = set(), 0  # what reached the robot in this lockstep period
@@ -254,6 +255,10 @@ class DMRSim(DMRNode):
 
     def diagnostics(self):
         hitch = abs(math.remainder(self.plant.q[3] - self.plant.q[2], 2 * math.pi))
+        lag = getattr(self.emulator, "lag", 0.0)
+        if lag > AVR_LAG_LIMIT and not self._lag_reported:
+            self._lag_reported = True  # once: it says the machine is too slow, not what happens next
+            self.get_logger().warn(f"{AVR_LAGGING}: {lag:.2f} s behind the wall clock (simavr needs a core of its own)")
         return status(
             "dmr_sim: plant",
             "simulating" if self._started.is_set() or not self.cfg["lockstep"] else "waiting for /dmr/start",
@@ -266,7 +271,7 @@ class DMRSim(DMRNode):
             frames_corrupted=getattr(self.emulator, "corrupted", "n/a"),
             corrupted_frames_applied=getattr(self.emulator, "corrupted_applied", "n/a"),
             unplugged=self.unplugged,
-            avr_lag=f"{getattr(self.emulator, 'lag', 0.0):.3f}",
+            avr_lag=f"{lag:.3f}",
             hitch_angle=f"{hitch:.3f}",
             applied_voltage=str(self.emulator.applied_voltage),
         )
