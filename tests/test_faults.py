@@ -24,12 +24,15 @@ LINK = (10.5, 14.5)  # packet loss and corruption, 30 % each
 OUTLIER = 15.0  # one leader frame 0.3 m off, heading flipped
 SHORT = (16.0, 0.3)  # leader occluded for ride_through: bridged
 LONG = (17.5, 1.0)  # follower occluded for 1 s: stop, then resume
+CONTROLLER_KILLED = 20.0  # respawned; the lockstep run goes on to FAULTY_END
+FAULTY_END = 24.0
 FAULTS = [
     {"type": "packet_loss", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
     {"type": "corruption", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
     {"type": "outlier", "at": OUTLIER, "offset": 0.3, "flip_heading": True},
     {"type": "occlusion", "at": SHORT[0], "duration": SHORT[1], "body": "leader"},
     {"type": "occlusion", "at": LONG[0], "duration": LONG[1], "body": "follower"},
+    {"type": "kill", "at": CONTROLLER_KILLED, "node": "controller"},
 ]
 
 
@@ -51,16 +54,27 @@ def diagnostics(msgs, name):
 
 
 @pytest.fixture(scope="module")
-def faulty(tmp_path_factory):
+def faulty_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("faulty")
-    result, bags = launch(d, scenario_file(d, FAULTS), "--fast", domain_offset=40)
+    result, bags = launch(d, scenario_file(d, FAULTS, duration=FAULTY_END), "--fast", "--respawn", "controller", domain_offset=40)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return bags[0]
+    return result, bags[0]
+
+
+@pytest.fixture(scope="module")
+def faulty(faulty_run):
+    return faulty_run[1]
 
 
 def voltage_steps(s):
     u = np.stack([s["u_r"], s["u_l"]])
     return s["t"][1:], np.abs(np.diff(u, axis=1)).sum(axis=0)
+
+
+def ordinary_step(clean):
+    """The largest command step of the clean run over the faults' part of it."""
+    t, steps = voltage_steps(clean)
+    return steps[(t >= 10.5) & (t < 20)].max()
 
 
 def window(s, lo, hi):
@@ -75,13 +89,13 @@ def test_before_the_first_fault_the_run_is_the_clean_run(faulty, fast_runs):
     clean = series(fast_runs[0][1])
     s = series(faulty)
     before = window(s, 0.0, LINK[0])
-    assert before.sum() >= 100 and np.array_equal(s["u_r"][before], clean["u_r"][before])
+    assert before.sum() >= 100 and np.array_equal(s["u_r"][before], clean["u_r"][window(clean, 0.0, LINK[0])])
 
 
 def test_packet_loss_and_corruption_cost_at_most_twice_the_clean_tracking_error(faulty, fast_runs):
     clean, s = series(fast_runs[0][1]), series(faulty)
-    during = window(s, LINK[0], LINK[1] + 0.5)
-    assert e_rms(s, during) <= 2.0 * e_rms(clean, during) + 0.002, (e_rms(s, during), e_rms(clean, during))
+    during, during_clean = window(s, LINK[0], LINK[1] + 0.5), window(clean, LINK[0], LINK[1] + 0.5)
+    assert e_rms(s, during) <= 2.0 * e_rms(clean, during_clean) + 0.002, (e_rms(s, during), e_rms(clean, during_clean))
     sim = diagnostics(load(faulty), "dmr_sim")[-1][1]
     assert int(sim["frames_lost"]) > 5 and int(sim["frames_corrupted"]) > 5
     assert sim["corrupted_frames_applied"] == "0"  # a corrupted frame never applies a voltage
@@ -98,7 +112,7 @@ def test_an_outlier_frame_never_reaches_the_torque(faulty, fast_runs):
     assert off > 0.25 and np.hypot(used.x - truth[at].pose.pose.position.x, used.y - truth[at].pose.pose.position.y) < 0.02
     s, clean = series(faulty), series(fast_runs[0][1])
     t, steps = voltage_steps(s)
-    ordinary = voltage_steps(clean)[1][(t >= 10.5) & (t < 20)].max()
+    ordinary = ordinary_step(clean)
     near = (t >= OUTLIER) & (t < OUTLIER + 0.5)
     assert steps[near].max() <= ordinary, (steps[near], ordinary)
 
@@ -118,8 +132,9 @@ def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(f
     back = window(s, LONG[0] + LONG[1], 20.0)
     assert np.all(u[back][-5:] > 0), u[back]
     t, steps = voltage_steps(s)
-    ordinary = voltage_steps(series(fast_runs[0][1]))[1][(t >= 10.5) & (t < 20)].max()
-    assert steps[t >= LONG[0] + LONG[1]].max() <= ordinary  # no command jump when it resumes
+    assert steps[(t >= LONG[0] + LONG[1]) & (t < CONTROLLER_KILLED)].max() <= ordinary_step(
+        series(fast_runs[0][1])
+    )  # no jump at the resume
 
 
 RECORDER_KILLED = 18.0
@@ -132,6 +147,21 @@ def run_start(msgs):
     stamp, ref = msgs[REFERENCE.name][0]
     tfs = ref.points[0].time_from_start
     return stamp - (tfs.sec + tfs.nanosec * 1e-9)
+
+
+def test_a_killed_controller_in_lockstep_stops_the_robot_and_comes_back(faulty_run):
+    """The dead controller's period runs at 0 V after dmr_sim's frame_timeout (10 s wall), once:
+    the bridge records that period's 0 V (it saw /clock move on without a frame of its own), so
+    the estimator, which steps on the previous period's voltage, is not left waiting for it."""
+    result, bag = faulty_run
+    assert 1 <= result.stdout.count("no command frame for t =") <= 2, result.stdout[-3000:]
+    assert "node controller respawned" in result.stdout
+    s = series(bag)
+    u = np.abs(s["u_r"]) + np.abs(s["u_l"])
+    assert u[window(s, CONTROLLER_KILLED, CONTROLLER_KILLED + 0.1)].max() == 0.0
+    assert np.all(u[window(s, FAULTY_END - 2.0, FAULTY_END)] > 0)  # controlling again
+    error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])
+    assert error[window(s, FAULTY_END - 1.0, FAULTY_END)].max() < 0.05
 
 
 @pytest.fixture(scope="module")

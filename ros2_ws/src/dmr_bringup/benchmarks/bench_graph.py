@@ -11,6 +11,7 @@
    never reads; wall time against the run without the viewer (goal: within 10 %).
 """
 
+import argparse
 import asyncio
 import json
 import re
@@ -69,22 +70,41 @@ async def _client(address, kind):
             pass
 
 
+VIEW_CASES = (
+    ("no viewer", ("--no-view",), None),
+    ("viewer", (), None),
+    ("viewer + reading client", (), "reading"),
+    ("viewer + stalled client", (), "stalled"),
+)
+
+
 def main(argv=None):
+    parser = argparse.ArgumentParser(prog="dmr bench graph", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--view-only", action="store_true", help="only the live view's cost (4.)")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="view-cost rounds, the four cases interleaved in each (a slow drift of a shared host cancels in the per-round ratios)",
+    )
+    args = parser.parse_args(argv)
+    if args.rounds < 1:
+        parser.error("--rounds must be >= 1")
     with tempfile.TemporaryDirectory() as tmp:
-        if "--view-only" not in (argv or []):
+        if not args.view_only:
             latency_and_drops(tmp)
-        walls = {}
-        for name, args, client in (
-            ("no viewer", ("--no-view",), None),
-            ("viewer", (), None),
-            ("viewer + reading client", (), "reading"),
-            ("viewer + stalled client", (), "stalled"),
-        ):
-            walls[name], _ = launch(Path(tmp) / name.replace(" ", "_"), "--fast", "--duration", "60", *args, client=client)
-        base = walls["no viewer"]
-        print("live view cost, --fast 60 s scenario (wall s, ratio to no viewer):")
+        walls = {name: [] for name, _, _ in VIEW_CASES}
+        for k in range(args.rounds):
+            for name, extra, client in VIEW_CASES:
+                out = Path(tmp) / f"{name.replace(' ', '_')}_{k}"
+                walls[name].append(launch(out, "--fast", "--duration", "60", *extra, client=client)[0])
+        base = np.array(walls["no viewer"])
+        print(f"live view cost, --fast 60 s scenario, {args.rounds} round(s): median wall s, ratio to no viewer, range over rounds")
         for name, wall in walls.items():
-            print(f"  {name:26s} {wall:6.1f} s  {wall / base:5.2f}x")
+            ratios = np.array(wall) / base
+            print(
+                f"  {name:26s} {np.median(wall):6.1f} s  {np.median(wall) / np.median(base):5.2f}x  ({ratios.min():.2f}-{ratios.max():.2f})"
+            )
     return 0
 
 

@@ -116,7 +116,7 @@ NODES = (
         "xbee_bridge",
         "dmr_xbee_bridge.bridge_node",
         (WHEEL_VOLTAGE, DIAGNOSTICS),
-        (WHEEL_TORQUE,),
+        (WHEEL_TORQUE, CLOCK),  # /clock: lockstep periods run without a frame (at 0 V)
         needs=("dmr_sim",),  # it opens the pty dmr_sim makes
     ),
 )

@@ -6,17 +6,19 @@ compensation; without them none); publishes what it sent on /dmr/wheel_voltage_c
 and link health on /diagnostics. When it sends and what it may command (0 V when in doubt) is
 command_policy.CommandPolicy. With `sync_stamps` (lockstep simulation) every command goes out at
 once, and its frame's sequence number is the index of the period it answers (mod 256), so that
-dmr_sim knows which period a frame belongs to even when a node restarted and answers came late. At shutdown it sends
-zero frames before closing.
+dmr_sim knows which period a frame belongs to even when a node restarted and answers came late;
+a period it sent no frame for (the controller dead) dmr_sim ran at 0 V, and the bridge says so on
+/dmr/wheel_voltage_cmd once /clock shows it (`_on_clock`). At shutdown it sends zero frames before
+closing.
 """
 
 from __future__ import annotations
 
 import math
 
-from dmr_common.conversions import stamp_seconds
+from dmr_common.conversions import seconds_to_stamp, stamp_seconds
 from dmr_common.node import ERROR, OK, WARN, DMRNode, Param, non_negative, one_of, positive, status
-from dmr_common.topics import WHEEL_TORQUE, WHEEL_VOLTAGE, WHEELS
+from dmr_common.topics import CLOCK, WHEEL_TORQUE, WHEEL_VOLTAGE, WHEELS
 from sensor_msgs.msg import JointState
 
 from dmr_dynamics.model import DMRParams
@@ -85,6 +87,8 @@ class XBeeBridge(DMRNode):
 
         self.voltage_pub = self.publisher(WHEEL_VOLTAGE)
         self.subscribe(WHEEL_TORQUE, self._on_torque)
+        self.subscribe(CLOCK, self._on_clock)
+        self._last_period = None  # lockstep: the stamp of the latest period sent (or recorded at 0 V)
         if cfg["keepalive"]:
             self.create_timer(self.period, self._on_keepalive)
         self.create_timer(0.02, self._read_link)
@@ -101,6 +105,19 @@ class XBeeBridge(DMRNode):
         send_now = self.policy.on_command(now, command)
         if send_now or self.cfg["sync_stamps"]:  # lockstep: each command answers its own period
             self._send(stamp=msg.header.stamp)
+
+    def _on_clock(self, msg):
+        """Lockstep: dmr_sim publishes the clock of a period once it has run the one before, on
+        the frame sent for it or, with none within its frame_timeout, at 0 V. A period without
+        a frame from here therefore ran at 0 V: published as such, because the estimator steps
+        on the voltage of the previous period and would otherwise wait for it (10 periods of
+        dmr_sim's 10 s frame_timeout after the controller was killed)."""
+        if not self.cfg["sync_stamps"] or self._last_period is None:
+            return
+        previous = stamp_seconds(msg.clock) - self.period
+        if previous - self._last_period > 0.5 * self.period:
+            self._last_period = previous
+            self._publish_voltage(seconds_to_stamp(previous), 0.0, 0.0)
 
     def _parse_torque(self, msg: JointState):
         try:
@@ -146,18 +163,23 @@ class XBeeBridge(DMRNode):
         sequence = None
         if self.cfg["sync_stamps"] and stamp is not None:
             sequence = P.lockstep_sequence(stamp_seconds(stamp), self.cfg["rate_hz"])
+            self._last_period = stamp_seconds(stamp)
         raw, command, _ = self.encoder.encode(vr, vl, enabled, sequence)
         if not self.link.write(raw):
             return False
         self.policy.sent(self.now())
         self.frames_sent += 1
         self.zero_frames += not enabled
-        msg = JointState()
-        msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()  # the command it answers
-        msg.name = list(WHEELS)
-        msg.effort = [command.u_right if enabled else 0.0, command.u_left if enabled else 0.0]
-        self.voltage_pub.publish(msg)
+        stamp = stamp if stamp is not None else self.get_clock().now().to_msg()  # the command it answers
+        self._publish_voltage(stamp, command.u_right if enabled else 0.0, command.u_left if enabled else 0.0)
         return True
+
+    def _publish_voltage(self, stamp, u_right: float, u_left: float):
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.name = list(WHEELS)
+        msg.effort = [u_right, u_left]
+        self.voltage_pub.publish(msg)
 
     def send_zero(self):
         """Zero-voltage frames straight to the port (used at shutdown, when ROS may be gone)."""
