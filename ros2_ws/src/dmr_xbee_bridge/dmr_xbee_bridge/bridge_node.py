@@ -163,10 +163,11 @@ class XBeeBridge(DMRNode):
         sequence = None
         if self.cfg["sync_stamps"] and stamp is not None:
             sequence = P.lockstep_sequence(stamp_seconds(stamp), self.cfg["rate_hz"])
-            self._last_period = stamp_seconds(stamp)
         raw, command, _ = self.encoder.encode(vr, vl, enabled, sequence)
         if not self.link.write(raw):
             return False
+        if sequence is not None:
+            self._last_period = stamp_seconds(stamp)  # only a frame written answers its period
         self.policy.sent(self.now())
         self.frames_sent += 1
         self.zero_frames += not enabled
