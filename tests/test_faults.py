@@ -14,6 +14,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from dmr_common.conversions import stamp_seconds
 from dmr_common.topics import DIAGNOSTICS, LEADER_POSE, REFERENCE, TRACKED_POSES, TRUTH_LEADER, WHEEL_VOLTAGE
 from graph_run import launch
 
@@ -145,8 +146,7 @@ RESUMED_WITHIN = 7.0  # s from the estimator's kill (at 8 s) to tracking again
 def run_start(msgs):
     """The wall-clock stamp of the run's t = 0 (a reference's stamp less its time from start)."""
     stamp, ref = msgs[REFERENCE.name][0]
-    tfs = ref.points[0].time_from_start
-    return stamp - (tfs.sec + tfs.nanosec * 1e-9)
+    return stamp - stamp_seconds(ref.points[0].time_from_start)
 
 
 def test_a_killed_controller_in_lockstep_stops_the_robot_and_comes_back(faulty_run):
