@@ -138,8 +138,9 @@ def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(f
     )  # no jump at the resume
 
 
-RECORDER_KILLED = 18.0
-RUN_END = 26.0  # 8 s for a respawned recorder: under load its readers matched some writers 2-3 s late
+RECORDER_KILLED = 18.0  # 4 s before the bridge: under load a respawned recorder's readers matched some writers 2-3 s late
+BRIDGE_KILLED = 22.0
+RUN_END = 34.0  # a respawned bridge drives again ~5 s after its kill here (the estimator waits for its voltage)
 RESUMED_WITHIN = 7.0  # s from the estimator's kill (at 8 s) to tracking again
 
 
@@ -171,8 +172,10 @@ def realtime(tmp_path_factory):
         {"type": "unplug", "at": 4.0, "duration": 1.5},
         {"type": "kill", "at": 8.0, "node": "estimator"},
         {"type": "kill", "at": RECORDER_KILLED, "node": "recorder"},
+        {"type": "kill", "at": BRIDGE_KILLED, "node": "xbee_bridge"},
     ]
-    result, bags = launch(d, scenario_file(d, faults, duration=RUN_END), "--respawn", "estimator,recorder", domain_offset=41)
+    respawn = "estimator,recorder,xbee_bridge"
+    result, bags = launch(d, scenario_file(d, faults, duration=RUN_END), "--respawn", respawn, domain_offset=41)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     killed, respawned = bags  # BAG.mcap, BAG.respawn1.mcap
     recover = subprocess.run([sys.executable, "-m", "dmr_bringup.cli", "bag", "recover", str(killed)], capture_output=True, text=True)
@@ -221,9 +224,30 @@ def test_a_killed_estimator_stops_the_robot_and_comes_back(realtime):
 def test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers(realtime):
     result, recovered, respawned = realtime
     before, after = load(recovered), load(respawned)
-    assert max(t for t, _ in before[TRUTH_LEADER.name]) > RECORDER_KILLED - 1.0  # the killed file, recovered, up to the kill
-    later = [t for t, _ in after.get(TRUTH_LEADER.name, [])]
+    start = run_start(before)
+    assert max(t for t, _ in before[TRUTH_LEADER.name]) - start > RECORDER_KILLED - 1.0  # the killed file, recovered, up to the kill
+    later = [t - start for t, _ in after.get(TRUTH_LEADER.name, [])]
     assert len(later) > 50 and min(later) > RECORDER_KILLED  # and the new file from its respawn on
     assert {WHEEL_VOLTAGE.name, TRACKED_POSES.name} <= set(after)
     assert "after a recorder respawn" in result.stdout
     assert "node estimator respawned" in result.stdout
+
+
+def test_a_killed_bridge_stops_the_robot_and_comes_back(realtime):
+    """Its frames stop: the robot's watchdog stops it within 0.5 s; respawned, the bridge opens the
+    port again and the loop drives the robot again (the respawned recorder's file)."""
+    _, recovered, respawned = realtime
+    msgs, first = load(respawned), load(recovered)
+    start = run_start(first)
+    events = [(t - start, m.split(" (")[0]) for t, _, m in diagnostics(msgs, "launcher: supervisor")]
+    names = [m for _, m in events]
+    assert names[-3:] == ["fault: node xbee_bridge killed", "node xbee_bridge died", "node xbee_bridge respawned"], events
+    killed, back = events[-3][0], events[-1][0]
+    stops_before = int(diagnostics(first, "dmr_sim")[-1][1]["watchdog_stops"])  # the unplug's, before the recorder's kill
+    assert int(diagnostics(msgs, "dmr_sim")[-1][1]["watchdog_stops"]) > stops_before  # the robot stopped itself
+    volts = [(t - start, m) for t, m in msgs[WHEEL_VOLTAGE.name] if t - start > back]
+    driving = [t for t, m in volts if any(m.effort)]
+    assert len(driving) >= 20 and driving[-1] > RUN_END - 1.0, (back, driving[:3], driving[-3:])
+    s = series(respawned, msgs)
+    error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])  # grown while the robot stood, then caught up
+    assert error[window(s, RUN_END - 1.0, RUN_END)].mean() < 0.5 * error[window(s, killed, RUN_END)].max()
