@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from .faults import Fault
-from .model import COULOMB_SMOOTHING, DMRModel, DMRParams, check_fields
+from .model import COULOMB_SMOOTHING, DMRModel, DMRParams, JackknifeError, check_fields
 
 WHEEL_CHOICES = ("right", "left", "both")
 
@@ -241,6 +241,7 @@ class Plant:
         while self._pushes and self._pushes[0].at < self.t + dt - 1e-9:
             self._push(self._pushes.pop(0))
         x = (*self.q.tolist(), *self.z.tolist())
+        c = math.cos(x[3] - x[2])
         for _ in range(n):
             self._update_applied()
             # Everything but the speed terms is constant over a sub-step: the motor drive a V
@@ -248,6 +249,11 @@ class Plant:
             drive = self._wheel_torque((0.0, 0.0), self._applied, self.t + 0.5 * h)
             x = self._rk4(x, drive, h)
             self.t += h
+            # the model's guard sees |cos(th1 - th2)| near 0 only where a stage lands there; a
+            # fast fold steps over pi/2 between stages (a 1 s stall did), so watch its sign too
+            c, before = math.cos(x[3] - x[2]), c
+            if c * before < 0.0:
+                raise JackknifeError(f"jack-knife (Assumption 1): th1 - th2 crossed pi/2 within a sub-step, now {x[3] - x[2]:.4f} rad")
         self.q = np.array(x[:4])
         self.z = np.array(x[4:])
         self._update_applied()

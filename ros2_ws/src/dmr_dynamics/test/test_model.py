@@ -218,3 +218,14 @@ def test_reduced_terms_and_torque_inverse():
             np.testing.assert_allclose(Vz, m.V_bar(q, m.qdot(q, z)) @ z, rtol=1e-9, atol=1e-10)
             f = rng.normal(size=2)
             np.testing.assert_allclose(m.B_bar(q) @ m.torque_for(q, f), f, rtol=1e-12, atol=1e-12)
+
+
+def test_the_plant_sees_a_fold_that_steps_over_pi_2():
+    """0.01 rad short of the jack-knife, yawing at 8 rad/s: one 2 ms sub-step crosses pi/2 with
+    |cos(th1 - th2)| never near 0 at an RK4 stage (a 1 s motor stall in ./dmr bench faults folded
+    the robots this way unnoticed); the plant refuses to go on."""
+    plant = Plant(q0=(0.0, 0.0, 0.0, math.pi / 2 - 0.01), z0=(0.0, 8.0))
+    with pytest.raises(JackknifeError, match="crossed pi/2"):
+        plant.step(0.002, (0.0, 0.0))
+    plant = Plant(q0=(0.0, 0.0, 0.0, math.pi / 2 - 0.05), z0=(0.0, 8.0))
+    plant.step(0.002, (0.0, 0.0))  # short of it: goes on
