@@ -107,7 +107,7 @@ NODES = (
         "controller",
         "dmr_controller.controller_node",
         (WHEEL_TORQUE, DIAGNOSTICS),
-        (TRACKED_POSES, REFERENCE, VELOCITY_ESTIMATE),
+        (TRACKED_POSES, REFERENCE, VELOCITY_ESTIMATE, WHEEL_VOLTAGE),  # voltage: a link stop is a stop
         replayable=True,
     ),
     NodeSpec(

@@ -22,7 +22,7 @@ import math
 from dmr_common.conversions import pose_tuple, stamp_seconds
 from dmr_common.node import ERROR, OK, DMRNode, Param, ParameterError, positive, status
 from dmr_common.stamp_sync import StampSync
-from dmr_common.topics import REFERENCE, TRACKED_POSES, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEELS
+from dmr_common.topics import REFERENCE, TRACKED_POSES, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE, WHEELS
 from sensor_msgs.msg import JointState
 
 from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
@@ -66,10 +66,15 @@ class ControllerNode(DMRNode):
         self.steps = 0
         self.zero_reason = "no estimate yet"
         self._last_estimate = None
+        self._last_voltage = None  # stamp of the bridge's latest wheel-voltage message
         self.pub = self.publisher(WHEEL_TORQUE)
         self.subscribe(TRACKED_POSES, lambda m: self._on("poses", m))
         self.subscribe(REFERENCE, lambda m: self._on("reference", m))
         self.subscribe(VELOCITY_ESTIMATE, lambda m: self._on("estimate", m))
+        self.subscribe(WHEEL_VOLTAGE, self._on_voltage)
+
+    def _on_voltage(self, msg):
+        self._last_voltage = stamp_seconds(msg.header.stamp)
 
     def _on(self, name, msg):
         if name == "estimate":
@@ -85,6 +90,10 @@ class ControllerNode(DMRNode):
             reason = "the estimator is not tracking the robots (unseen too long, moved, or re-converging)"
         elif ref_msg is None:
             reason = "no reference (not started, or the planner is silent)"
+        elif self._last_voltage is not None and t - self._last_voltage > self.cfg["input_timeout"]:
+            # the bridge writes no frames (link down, bridge dead): the robot's watchdog stopped
+            # it, so when frames flow again it is a resume (ramp, catch_up), not a continuation
+            reason = f"no wheel voltage from the bridge for {t - self._last_voltage:.2f} s (link down?)"
         else:
             v, w = estimate.twist.twist.linear.x, estimate.twist.twist.angular.z
             try:
