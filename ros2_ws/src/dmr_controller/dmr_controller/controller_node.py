@@ -3,8 +3,9 @@
 One step per velocity estimate (the estimator runs once per control period). The poses are the
 estimator's /dmr/tracked_poses (geometry_msgs/PoseArray [leader, follower]), not the raw mocap:
 a frame the estimator's innovation gate rejected never reaches the torque. Stale or missing
-inputs (poses or estimate older than `input_timeout`, no reference yet, a malformed message) and
-an estimator that is not tracking (empty poses) give zero torque (the bridge's stop: 0 V) and an
+inputs (poses or estimate older than `input_timeout`, no reference yet, a malformed message), no
+wheel voltage from the bridge for `input_timeout` (no frames reach the robot: link down, bridge
+dead), and an estimator that is not tracking (empty poses) give zero torque (the bridge's stop: 0 V) and an
 error on /diagnostics, never a guess; when control resumes the torque ramps in over
 `resume_ramp` s and the law sees the reference at most `catch_up` m from the leader until it has
 caught up (base.ResumeRamp). With `sync_stamps` (lockstep simulation) a step waits for the
@@ -37,7 +38,7 @@ class ControllerNode(DMRNode):
         Param("controller", "robust", f"control law: {', '.join(CONTROLLERS)}", lambda v: v in CONTROLLERS, " | ".join(CONTROLLERS)),
         Param("polar_origin", [-2.0, 0.0], "origin of the polar coordinates (x, y), m", lambda v: len(v) == 2, "2 numbers"),
         Param("rate_hz", 10.0, "control rate (the period the laws integrate over)", positive, "> 0"),
-        Param("input_timeout", 0.3, "s: older poses or estimates give zero torque", positive, "> 0"),
+        Param("input_timeout", 0.3, "s: older poses or estimates, or no wheel voltage for as long, give zero torque", positive, "> 0"),
         Param("sync_stamps", False, "wait for poses and reference of the estimate's stamp (lockstep simulation)"),
         Param("resume_ramp", RESUME_RAMP, "s over which the torque ramps back in after a stop", positive, "> 0"),
         Param("catch_up", CATCH_UP, "m: after a stop, the law sees the reference at most this far from the leader", positive, "> 0"),
