@@ -4,6 +4,7 @@ Graph tests start real node processes; `spawn` starts one and kills it at teardo
 gives the test its own rclpy node on the same domain.
 """
 
+import fcntl
 import os
 import subprocess
 import sys
@@ -13,12 +14,60 @@ import pytest
 
 from dmr_bringup.supervisor import ros_environment
 
+
+def _test_domains():
+    """(this process's own domain, the first of the graph tests' domains). Under pytest-xdist
+    every worker has a domain of its own; the graph tests (REAL_TIME_TESTS, one worker at a time)
+    count up from the second figure, by at most 60. A run, workers included, keeps to a third of
+    the 0-232 range Fast DDS allows, chosen by the pid of its main process, so that two test runs
+    on this machine rarely meet."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")  # gw0, gw1, ...
+    main_pid = os.getppid() if worker else os.getpid()
+    base = 75 * (main_pid % 3)
+    return base + 1 + (int(worker[2:]) if worker else 0), base + 10
+
+
 # Before any DDS participant exists: a domain of our own (so parallel runs and other launches on
-# this machine cannot hear us), discovery limited to this host, the graph's transports.
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+# this machine cannot hear us), discovery limited to this host, the graph's transports. A worker
+# inherits the main process's environment: its own domain replaces the one inherited.
+_own, _graphs = _test_domains()
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ["ROS_DOMAIN_ID"] = str(_own)
+os.environ.setdefault("ROS_DOMAIN_ID", str(_own))
+os.environ.setdefault("DMR_TEST_GRAPH_DOMAIN", str(_graphs))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 ros_environment(None)
 os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
+
+
+# Tests that run graphs or nodes against the wall clock (graph runs, replay, the bridge on a pty):
+# files or single tests that pytest-xdist runs one at a time, on one worker, while the other
+# workers take the rest (two graphs at once on two cores would each miss their deadlines).
+REAL_TIME_TESTS = (
+    "ros2_ws/src/dmr_bringup/test/test_benchmark.py::test_graph_cell_agrees_with_the_library",
+    "ros2_ws/src/dmr_bringup/test/test_replay.py",
+    "ros2_ws/src/dmr_xbee_bridge/test/test_bridge_over_pty.py",
+    "tests/test_faults.py",
+    "tests/test_firmware.py",
+    "tests/test_graph.py",
+    "tests/test_hardware_mode.py",
+    "tests/test_viewer.py",
+)
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """Load scheduling with REAL_TIME_TESTS as one work unit (xdist's own loadgroup marks do not
+    reach its scheduler under pytest 9: it rewrites a node id attribute pytest no longer reads)."""
+    if config.getvalue("dist") != "load":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class RealTimeTogether(LoadScopeScheduling):
+        def _split_scope(self, nodeid):
+            real_time = any(nodeid == entry or nodeid.startswith(entry + "::") for entry in REAL_TIME_TESTS)
+            return "real time" if real_time else nodeid
+
+    return RealTimeTogether(config, log)
 
 
 class Spawned:
@@ -134,8 +183,10 @@ def foxglove_decode():
     if shutil.which("node") is None or shutil.which("npm") is None:
         pytest.skip("the Foxglove oracle needs Node.js 18+ and npm (Debian: apt install nodejs npm)")
     lock, installed = os.path.join(FOXGLOVE, "package-lock.json"), os.path.join(FOXGLOVE, "node_modules", ".package-lock.json")
-    if not os.path.exists(installed) or os.path.getmtime(installed) < os.path.getmtime(lock):
-        subprocess.run(["npm", "ci", "--no-audit", "--no-fund", "--loglevel=error"], cwd=FOXGLOVE, check=True, timeout=600)
+    with open(os.path.join(FOXGLOVE, ".install.lock"), "w") as guard:  # xdist workers: one npm ci at a time
+        fcntl.flock(guard, fcntl.LOCK_EX)
+        if not os.path.exists(installed) or os.path.getmtime(installed) < os.path.getmtime(lock):
+            subprocess.run(["npm", "ci", "--no-audit", "--no-fund", "--loglevel=error"], cwd=FOXGLOVE, check=True, timeout=600)
 
     def decode(bag):
         result = subprocess.run(["node", os.path.join(FOXGLOVE, "decode_bag.mjs"), str(bag)], capture_output=True, text=True, timeout=300)

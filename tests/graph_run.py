@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-DOMAIN = 10 + os.getpid() % 80  # this session's own graph; each launch below adds to it
+DOMAIN = int(os.environ["DMR_TEST_GRAPH_DOMAIN"])  # the graph tests' first domain (conftest.py); each launch adds to it
 
 
 def launch_cmd(tmp_path, domain_offset, *args, view=False):

@@ -138,7 +138,7 @@ def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(f
     )  # no jump at the resume
 
 
-RECORDER_KILLED = 18.0  # 4 s before the bridge: under load a respawned recorder's readers matched some writers 2-3 s late
+RECORDER_KILLED = 18.0  # 4 s before the bridge (under load a respawned recorder's readers matched some writers 2-4 s late)
 BRIDGE_KILLED = 22.0
 RUN_END = 34.0  # a respawned bridge drives again ~5 s after its kill here (the estimator waits for its voltage)
 RESUMED_WITHIN = 7.0  # s from the estimator's kill (at 8 s) to tracking again
@@ -236,13 +236,13 @@ def test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers(realti
 def test_a_killed_bridge_stops_the_robot_and_comes_back(realtime):
     """Its frames stop: the robot's watchdog stops it within 0.5 s; respawned, the bridge opens the
     port again and the loop drives the robot again (the respawned recorder's file)."""
-    _, recovered, respawned = realtime
+    result, recovered, respawned = realtime
     msgs, first = load(respawned), load(recovered)
     start = run_start(first)
-    events = [(t - start, m.split(" (")[0]) for t, _, m in diagnostics(msgs, "launcher: supervisor")]
-    names = [m for _, m in events]
-    assert names[-3:] == ["fault: node xbee_bridge killed", "node xbee_bridge died", "node xbee_bridge respawned"], events
-    killed, back = events[-3][0], events[-1][0]
+    # the launcher's own account (a respawned recorder's reader of /diagnostics can match late)
+    told = [line[5:].split(" (")[0] for line in result.stdout.splitlines() if line.startswith(("dmr: fault: node xbee", "dmr: node xbee"))]
+    assert told == ["fault: node xbee_bridge killed", "node xbee_bridge died", "node xbee_bridge respawned"], told
+    killed = back = BRIDGE_KILLED  # the dead bridge publishes no voltage: what follows is the respawned one's
     stops_before = int(diagnostics(first, "dmr_sim")[-1][1]["watchdog_stops"])  # the unplug's, before the recorder's kill
     assert int(diagnostics(msgs, "dmr_sim")[-1][1]["watchdog_stops"]) > stops_before  # the robot stopped itself
     volts = [(t - start, m) for t, m in msgs[WHEEL_VOLTAGE.name] if t - start > back]

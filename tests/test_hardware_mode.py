@@ -10,7 +10,7 @@ import time
 
 from geometry_msgs.msg import PoseStamped
 
-DOMAIN = 90 + os.getpid() % 10
+DOMAIN = int(os.environ["DMR_TEST_GRAPH_DOMAIN"]) + 55  # a domain nobody else uses (graph_run adds at most 41)
 
 
 def commands(path):

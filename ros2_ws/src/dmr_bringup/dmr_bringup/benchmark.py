@@ -205,8 +205,9 @@ def markdown(table, elapsed, seeds) -> str:
     return "\n".join(lines) + "\n"
 
 
-def graph_comparison(trial="trial1_sinusoid", case="measurement_noise", controller="robust", seed=1, duration=None):
-    """One matrix cell through the full ROS graph (--fast) against the library run of it."""
+def graph_comparison(trial="trial1_sinusoid", case="measurement_noise", controller="robust", seed=1, duration=None, domain_id=None):
+    """One matrix cell through the full ROS graph (--fast) against the library run of it, on
+    `domain_id` (default: one of 60-89 by our pid, away from a graph launched with the default)."""
     import subprocess
     import tempfile
 
@@ -241,7 +242,7 @@ def graph_comparison(trial="trial1_sinusoid", case="measurement_noise", controll
                 "--record",
                 tmp,
                 "--domain-id",
-                str(60 + os.getpid() % 30),
+                str(60 + os.getpid() % 30 if domain_id is None else domain_id),
             ],
             capture_output=True,
             text=True,

@@ -1,5 +1,7 @@
 """The benchmark's arithmetic against the paper's own numbers, and a small matrix end to end."""
 
+import os
+
 import pytest
 
 from dmr_bringup import benchmark as B
@@ -30,6 +32,7 @@ def test_a_small_matrix_runs_and_tabulates(tmp_path):
 
 
 def test_graph_cell_agrees_with_the_library():
-    cell = B.graph_comparison("trial2_lane_change", "unmodeled_dynamics", "robust", duration=12.0)
+    domain = int(os.environ["DMR_TEST_GRAPH_DOMAIN"]) + 45  # see conftest.py
+    cell = B.graph_comparison("trial2_lane_change", "unmodeled_dynamics", "robust", duration=12.0, domain_id=domain)
     for k in ("x", "y", "theta"):
         assert abs(cell["graph"][k] - cell["library"][k]) <= 0.3 * cell["library"][k] + 0.005, cell
