@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dmr_common.topics import TOPICS
+from dmr_common.topics import TOPICS, WHEEL_VOLTAGE
 from graph_run import DOMAIN, descendant, launch, launch_cmd
 
 from dmr_bringup.analysis import bag_metrics, load
@@ -71,6 +71,15 @@ def test_bag_holds_every_topic_with_plausible_counts(fast_runs):
 def test_fast_mode_is_deterministic(fast_runs):
     a, b = (ground_truth_bytes(bag) for _, bag in fast_runs)
     assert len(a) > 150 and a == b
+
+
+def test_lockstep_has_one_voltage_per_period(fast_runs):
+    """The estimator steps on the voltage stamped with each period: one each (the bridge's opening
+    frame, published with the clock before /clock, read as a second period 0 and made a replay of
+    the estimates differ from the first step on, when a reader had matched that early)."""
+    for _, bag in fast_runs:
+        stamps = [round(t, 3) for t, _ in load(bag)[WHEEL_VOLTAGE.name]]
+        assert len(stamps) > 150 and len(stamps) == len(set(stamps)), sorted(t for t in set(stamps) if stamps.count(t) > 1)
 
 
 def test_bag_opens_with_independent_readers(fast_runs):

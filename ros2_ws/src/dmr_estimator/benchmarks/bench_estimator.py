@@ -1,6 +1,7 @@
 """Speed of the particle filter: `./dmr bench estimator`; its accuracy and the honesty of its
 covariance (coverage of the 95 % ellipse, NEES) per trial and plant: `./dmr bench estimator
---accuracy ['{PFConfig field: value, ...}']`.
+--accuracy ['{PFConfig field: value, ...}']`; what it is worth in the closed loop, against ideal
+and raw measured velocities: `./dmr bench estimator --closed-loop [SEEDS]`.
 
 Prints the time per filter step at 200, 1,000 and 10,000 particles, and the ratio against the
 baseline kept here: Algorithm 1 written directly, one particle at a time (scalar model, RK4 per
@@ -72,6 +73,9 @@ def main(argv=None):
 
         accuracy(yaml.safe_load(argv[1]) if len(argv) > 1 else {})
         return 0
+    if argv[:1] == ["--closed-loop"]:
+        closed_loop(int(argv[1]) if len(argv) > 1 else 3)
+        return 0
     data = inputs()
     results = {}
     for n in (200, 1000, 10_000):
@@ -99,9 +103,9 @@ def accuracy(estimator_params: dict):
     """Accuracy and honesty of the estimate on each shipped trial, on the idealised plant, the
     tune's realistic robot, and that robot with a motor gain spread and the plant's disturbance."""
     from dmr_bringup.closed_loop import simulate
-    from dmr_bringup.scenario import PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
+    from dmr_bringup.scenario import HARDER_ROBOT, PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
 
-    plants = {"idealised": {}, "realistic": REALISTIC_ROBOT, "realistic+": {**REALISTIC_ROBOT, "motor_gain_spread": 0.1, "tau_d": 0.002}}
+    plants = {"idealised": {}, "realistic": REALISTIC_ROBOT, "harder": HARDER_ROBOT}
     print(f"estimate against truth after the transient (40 s runs, estimator_params {estimator_params or 'default'}):")
     print("  plant       trial                v/meas  w/meas  coverage95  NEES   e_rms x+y")
     for plant_name, plant in plants.items():
@@ -112,6 +116,34 @@ def accuracy(estimator_params: dict):
                 f"  {plant_name:11s} {trial:20s} {est['v'] / mea['v']:6.2f}  {est['w'] / mea['w']:6.2f}  "
                 f"{c['coverage_95']:10.3f}  {c['nees']:5.2f}  {(e['x'] + e['y']) * 100:6.2f} cm"
             )
+
+
+def closed_loop(seeds: int):
+    """e_rms (after the transient) of the robust loop fed the ideal velocities, the filter's
+    estimates and the raw measured ones, per plant and trial, mean over seeds; a run that
+    jack-knifes is counted and left out of the mean."""
+    from dmr_bringup.closed_loop import simulate
+    from dmr_bringup.scenario import HARDER_ROBOT, PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
+    from dmr_dynamics.model import JackknifeError
+
+    plants = {"idealised": {}, "realistic": REALISTIC_ROBOT, "harder": HARDER_ROBOT}
+    estimators = ("ideal", "particle_filter", "measured")
+    print(f"e_rms x+y (cm) / theta (rad) after the transient, mean of {seeds} seeds ('!n': n runs jack-knifed):")
+    print(f"  {'plant':10s} {'trial':19s}" + "".join(f"{e:>22s}" for e in estimators))
+    for plant_name, plant in plants.items():
+        for trial in PAPER_TRIALS:
+            cells = []
+            for estimator in estimators:
+                ok, folded = [], 0
+                for seed in range(1, seeds + 1):
+                    try:
+                        m = simulate(load_scenario(trial).with_(plant=plant, estimator=estimator, seed=seed)).metrics["e_rms_steady"]
+                        ok.append((m["x"] + m["y"], m["theta"]))
+                    except JackknifeError:
+                        folded += 1
+                xy, th = np.mean(ok, axis=0) if ok else (np.nan, np.nan)
+                cells.append(f"{xy * 100:6.2f} / {th:5.3f}" + (f" !{folded}" if folded else "   "))
+            print(f"  {plant_name:10s} {trial:19s}" + "".join(f"{c:>22s}" for c in cells))
 
 
 if __name__ == "__main__":

@@ -171,8 +171,13 @@ class XBeeBridge(DMRNode):
         self.policy.sent(self.now())
         self.frames_sent += 1
         self.zero_frames += not enabled
-        stamp = stamp if stamp is not None else self.get_clock().now().to_msg()  # the command it answers
-        self._publish_voltage(stamp, command.u_right if enabled else 0.0, command.u_left if enabled else 0.0)
+        if stamp is None:
+            if self.cfg["sync_stamps"]:
+                # lockstep: a frame that answers no period (the opening one, a keepalive) is no period's
+                # voltage; stamped by the clock before /clock it read as period 0's, twice in a bag
+                return True
+            stamp = self.get_clock().now().to_msg()
+        self._publish_voltage(stamp, command.u_right if enabled else 0.0, command.u_left if enabled else 0.0)  # the command it answers
         return True
 
     def _publish_voltage(self, stamp, u_right: float, u_left: float):
