@@ -103,12 +103,11 @@ def accuracy(estimator_params: dict):
     """Accuracy and honesty of the estimate on each shipped trial, on the idealised plant, the
     tune's realistic robot, and that robot with a motor gain spread and the plant's disturbance."""
     from dmr_bringup.closed_loop import simulate
-    from dmr_bringup.scenario import HARDER_ROBOT, PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
+    from dmr_bringup.scenario import PAPER_TRIALS, ROBOTS, load_scenario
 
-    plants = {"idealised": {}, "realistic": REALISTIC_ROBOT, "harder": HARDER_ROBOT}
     print(f"estimate against truth after the transient (40 s runs, estimator_params {estimator_params or 'default'}):")
     print("  plant       trial                v/meas  w/meas  coverage95  NEES   e_rms x+y")
-    for plant_name, plant in plants.items():
+    for plant_name, plant in ROBOTS.items():
         for trial in PAPER_TRIALS:
             m = simulate(load_scenario(trial).with_(plant=plant, estimator_params=estimator_params, duration=40.0)).metrics
             est, mea, c, e = m["estimation_rmse"], m["measurement_rmse"], m["estimate_consistency"], m["e_rms_steady"]
@@ -123,14 +122,13 @@ def closed_loop(seeds: int):
     estimates and the raw measured ones, per plant and trial, mean over seeds; a run that
     jack-knifes is counted and left out of the mean."""
     from dmr_bringup.closed_loop import simulate
-    from dmr_bringup.scenario import HARDER_ROBOT, PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
+    from dmr_bringup.scenario import PAPER_TRIALS, ROBOTS, load_scenario
     from dmr_dynamics.model import JackknifeError
 
-    plants = {"idealised": {}, "realistic": REALISTIC_ROBOT, "harder": HARDER_ROBOT}
     estimators = ("ideal", "particle_filter", "measured")
     print(f"e_rms x+y (cm) / theta (rad) after the transient, mean of {seeds} seeds ('!n': n runs jack-knifed):")
     print(f"  {'plant':10s} {'trial':19s}" + "".join(f"{e:>22s}" for e in estimators))
-    for plant_name, plant in plants.items():
+    for plant_name, plant in ROBOTS.items():
         for trial in PAPER_TRIALS:
             cells = []
             for estimator in estimators:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dmr_bringup.closed_loop import simulate
-from dmr_bringup.scenario import HARDER_ROBOT, REALISTIC_ROBOT, load_scenario
+from dmr_bringup.scenario import REALISTIC_ROBOT, ROBOTS, load_scenario
 from dmr_dynamics.model import DMRParams
 from dmr_dynamics.plant import Plant
 from dmr_estimator.particle_filter import RESAMPLERS, ParticleFilter, PFConfig
@@ -241,7 +241,7 @@ def _filtered(trial, plant, **params):
 
 @pytest.mark.parametrize("plant", ["realistic", "harder"])
 def test_on_a_robot_unlike_its_model_the_default_filter_is_accurate_and_honest(plant):
-    robot = {"realistic": REALISTIC_ROBOT, "harder": HARDER_ROBOT}[plant]
+    robot = ROBOTS[plant]
     m = _filtered("trial2_lane_change", robot)
     ratio = {k: m["estimation_rmse"][k] / m["measurement_rmse"][k] for k in ("v", "w")}
     assert ratio["v"] <= 0.3 and ratio["w"] <= 0.5, ratio
