@@ -54,11 +54,8 @@ def test_robust_clearly_better_on_a_robot_unlike_its_model(name):
 
 @pytest.mark.parametrize("name", PAPER_TRIALS)
 def test_robust_beats_the_baselines_in_the_papers_setting(name):
-    """Better than PID and the Lyapunov law; PD comes close on a plant this near its model once
-    the velocities are well estimated (trial 3: 0.24 cm against PD's 0.21 with the estimator's
-    defaults; with the paper's own filter, no bias, PD wins trials 2 and 3 outright): within 15 %."""
     errors = {c: position_error(run(name, controller=c)) for c in ("robust", "pid", "pd", "lyapunov")}
-    assert errors["robust"] < min(errors["pid"], errors["lyapunov"]) and errors["robust"] < 1.15 * errors["pd"], errors
+    assert errors["robust"] < min(errors[c] for c in ("pid", "pd", "lyapunov")), errors
 
 
 def test_table_ii_gains_are_unstable_at_10_hz():

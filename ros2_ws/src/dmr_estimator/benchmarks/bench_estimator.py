@@ -16,7 +16,7 @@ import numpy as np
 
 from dmr_dynamics.model import DMRModel, DMRParams
 from dmr_dynamics.plant import Plant
-from dmr_estimator.particle_filter import ParticleFilter, PFConfig, systematic_indices
+from dmr_estimator.particle_filter import MODEL_MISMATCH_LEVERS, ParticleFilter, PFConfig, systematic_indices
 
 
 def loop_step(model, p, particles, pose, voltage, measured, dt, rng, cfg):
@@ -119,23 +119,29 @@ def accuracy(estimator_params: dict):
 
 def closed_loop(seeds: int):
     """e_rms (after the transient) of the robust loop fed the ideal velocities, the filter's
-    estimates and the raw measured ones, per plant and trial, mean over seeds; a run that
+    estimates (defaults, and with MODEL_MISMATCH_LEVERS) and the raw measured ones, per plant and trial, mean over seeds; a run that
     jack-knifes is counted and left out of the mean."""
     from dmr_bringup.closed_loop import simulate
     from dmr_bringup.scenario import PAPER_TRIALS, ROBOTS, load_scenario
     from dmr_dynamics.model import JackknifeError
 
-    estimators = ("ideal", "particle_filter", "measured")
+    estimators = {
+        "ideal": ("ideal", {}),
+        "filter": ("particle_filter", {}),
+        "filter+levers": ("particle_filter", MODEL_MISMATCH_LEVERS),
+        "measured": ("measured", {}),
+    }
     print(f"e_rms x+y (cm) / theta (rad) after the transient, mean of {seeds} seeds ('!n': n runs jack-knifed):")
     print(f"  {'plant':10s} {'trial':19s}" + "".join(f"{e:>22s}" for e in estimators))
     for plant_name, plant in ROBOTS.items():
         for trial in PAPER_TRIALS:
             cells = []
-            for estimator in estimators:
+            for estimator, params in estimators.values():
                 ok, folded = [], 0
                 for seed in range(1, seeds + 1):
+                    scenario = load_scenario(trial).with_(plant=plant, estimator=estimator, estimator_params=params, seed=seed)
                     try:
-                        m = simulate(load_scenario(trial).with_(plant=plant, estimator=estimator, seed=seed)).metrics["e_rms_steady"]
+                        m = simulate(scenario).metrics["e_rms_steady"]
                         ok.append((m["x"] + m["y"], m["theta"]))
                     except JackknifeError:
                         folded += 1

@@ -27,23 +27,25 @@ One step (`update`), for I particles at once (numpy, no loop over particles):
    when the effective sample size falls below `ess_threshold` * I; then roughening (jitter of
    `roughening` * spread * I^(-1/2)) against sample impoverishment.
 
-For a robot unlike its model, four levers beyond the paper, on by default: `pose_likelihood`
-(above); `delay_walk`, each particle's share of the period still under the previous command (an
-actuation delay, inferred like the bias); `adapt_rate`, process noise from the velocity
-innovations beyond their expected scatter (covariance matching), so that a filter whose model is
-wrong widens instead of claiming a certainty it does not have; `min_ess`, likelihood tempering
-that keeps the effective sample size from collapsing when the likelihood is sharper than the
-prediction deserves (with `pose_likelihood` above all); and a faster bias walk (`bias_walk` 1 mN m
-per step, was 0.3: a motor gain spread or a disturbance torque is a bias the slower walk could not
-reach in a run). Why these, from `./dmr bench estimator --accuracy` (40 s runs, the worst of the
-three trials; the previous defaults, the paper's filter with the slow bias walk, -> these):
+For a robot unlike its model, four levers beyond the paper, off by default and on together in
+`MODEL_MISMATCH_LEVERS`: `pose_likelihood` (above); `delay_walk`, each particle's share of the
+period still under the previous command (an actuation delay, inferred like the bias);
+`adapt_rate`, process noise from the velocity innovations beyond their expected scatter
+(covariance matching), so that a filter whose model is wrong widens instead of claiming a
+certainty it does not have; `min_ess`, likelihood tempering that keeps the effective sample size
+from collapsing when the likelihood is sharper than the prediction deserves (with
+`pose_likelihood` above all); and a faster bias walk (1 mN m per step: a motor gain spread or a
+disturbance torque is a bias the default walk cannot reach in a run). What they do, from `./dmr
+bench estimator --accuracy` (40 s runs, the worst of the three trials; defaults -> the levers):
 w RMSE / measurement 0.32 -> 0.43 on the idealised plant, 0.60 -> 0.46 on the tune's realistic
 robot, 0.94 -> 0.61 with a 10 % motor gain spread and tau_d on top; 95 % coverage 0.90-0.99 ->
 1.00, 0.89-0.99 -> 0.99-1.00, 0.42-0.56 -> 0.95-0.97; v RMSE / measurement at most 0.17
-everywhere. In the closed loop on the realistic robots, e_rms with these defaults is near the
-loop with ideal velocities and far from the one with raw measured ones (`--closed-loop`), and
-trial 3 no longer jack-knifes (the previous filter folded the robots on seed 1). The price: a
-covariance wider than it must be on the idealised plant (NEES 0.6, against 2 for a right one).
+everywhere. In the library's closed loop on the realistic robots, e_rms with the levers is near
+the loop with ideal velocities (`--closed-loop`), and trial 3 on the realistic robot, seed 1,
+no longer jack-knifes. Not the default because, on in the real-time graph, they folded the
+robots once in three runs at the start (the yaw-rate estimate of the wrong sign within a second,
+under load), and the covariance is wider than it must be where the model is right (NEES 0.6
+against 2).
 
 Faults of the mocap (beyond the paper; `_gate`, `_repeated`, `_track`): before weighting, each
 body's measured pose is held against the prediction (the innovation gate); a pose outside it (a
@@ -75,6 +77,9 @@ import numpy as np
 from dmr_dynamics.model import JACKKNIFE_COS_MIN, DMRModel, DMRParams, JackknifeError, wrap_angle
 
 RESAMPLERS = ("systematic", "stratified", "multinomial")
+# PFConfig overrides for a robot unlike its model (see the module docstring): `estimator_params`
+# of a scenario, or the estimator node's parameters
+MODEL_MISMATCH_LEVERS = {"pose_likelihood": True, "min_ess": 0.3, "adapt_rate": 0.05, "delay_walk": 0.02, "bias_walk": 0.001}
 
 
 @dataclass(frozen=True)
@@ -90,15 +95,15 @@ class PFConfig:
     ess_threshold: float = 1.0  # resample when ESS < threshold * I; 1.0 resamples every step (the paper)
     roughening: float = 0.02
     substeps: int = 1  # at least; more when the speed makes the hitch dynamics fast
-    pose_likelihood: bool = True
+    pose_likelihood: bool = False
     sigma_position: float = 0.002  # m, std of the mocap position (for pose_likelihood)
     sigma_heading: float = 0.01  # rad
     max_gap: float = 1.0  # s; a longer gap between poses reinitialises the filter
     bias_init: float = 0.005  # N m, spread of each particle's wheel-torque bias at start
-    bias_walk: float = 0.001  # N m per step, random walk of the bias
-    min_ess: float = 0.3  # temper the likelihood so that the effective sample size stays >= this * I (0: off)
-    adapt_rate: float = 0.05  # covariance matching: weight of each step's innovation in the process noise (0: off)
-    delay_walk: float = 0.02  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
+    bias_walk: float = 0.0003  # N m per step, random walk of the bias
+    min_ess: float = 0.0  # temper the likelihood so that the effective sample size stays >= this * I (0: off)
+    adapt_rate: float = 0.0  # covariance matching: weight of each step's innovation in the process noise (0: off)
+    delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
     innovation_gate: bool = True  # reject poses inconsistent with the prediction (a marker swap, a jump)
     gate_sigmas: float = 5.0  # the gate: this many predicted std of the pose innovation ...
     gate_position: float = 0.05  # m ... plus this (model error over one period) ...
