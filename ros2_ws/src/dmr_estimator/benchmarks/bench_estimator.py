@@ -1,7 +1,8 @@
 """Speed of the particle filter: `./dmr bench estimator`; its accuracy and the honesty of its
 covariance (coverage of the 95 % ellipse, NEES) per trial and plant: `./dmr bench estimator
---accuracy ['{PFConfig field: value, ...}']`; what it is worth in the closed loop, against ideal
-and raw measured velocities: `./dmr bench estimator --closed-loop [SEEDS]`.
+--accuracy ['{PFConfig field: value, ...}' | levers]` (levers: MODEL_MISMATCH_LEVERS); what it
+is worth in the closed loop, against ideal and raw measured velocities: `./dmr bench estimator
+--closed-loop [SEEDS]`.
 
 Prints the time per filter step at 200, 1,000 and 10,000 particles, and the ratio against the
 baseline kept here: Algorithm 1 written directly, one particle at a time (scalar model, RK4 per
@@ -71,7 +72,8 @@ def main(argv=None):
     if argv[:1] == ["--accuracy"]:
         import yaml
 
-        accuracy(yaml.safe_load(argv[1]) if len(argv) > 1 else {})
+        overrides = argv[1] if len(argv) > 1 else "{}"
+        accuracy(MODEL_MISMATCH_LEVERS if overrides == "levers" else yaml.safe_load(overrides))
         return 0
     if argv[:1] == ["--closed-loop"]:
         closed_loop(int(argv[1]) if len(argv) > 1 else 3)
@@ -119,8 +121,8 @@ def accuracy(estimator_params: dict):
 
 def closed_loop(seeds: int):
     """e_rms (after the transient) of the robust loop fed the ideal velocities, the filter's
-    estimates (defaults, and with MODEL_MISMATCH_LEVERS) and the raw measured ones, per plant and trial, mean over seeds; a run that
-    jack-knifes is counted and left out of the mean."""
+    estimates (defaults, and with MODEL_MISMATCH_LEVERS) and the raw measured ones, per plant and
+    trial, mean over seeds; a run that jack-knifes is counted and left out of the mean."""
     from dmr_bringup.closed_loop import simulate
     from dmr_bringup.scenario import PAPER_TRIALS, ROBOTS, load_scenario
     from dmr_dynamics.model import JackknifeError
