@@ -31,9 +31,8 @@ def _test_domains():
 # this machine cannot hear us), discovery limited to this host, the graph's transports. A worker
 # inherits the main process's environment: its own domain replaces the one inherited.
 _own, _graphs = _test_domains()
-if os.environ.get("PYTEST_XDIST_WORKER"):
+if os.environ.get("PYTEST_XDIST_WORKER") or "ROS_DOMAIN_ID" not in os.environ:
     os.environ["ROS_DOMAIN_ID"] = str(_own)
-os.environ.setdefault("ROS_DOMAIN_ID", str(_own))
 os.environ.setdefault("DMR_TEST_GRAPH_DOMAIN", str(_graphs))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 ros_environment(None)

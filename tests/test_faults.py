@@ -242,12 +242,12 @@ def test_a_killed_bridge_stops_the_robot_and_comes_back(realtime):
     # the launcher's own account (a respawned recorder's reader of /diagnostics can match late)
     told = [line[5:].split(" (")[0] for line in result.stdout.splitlines() if line.startswith(("dmr: fault: node xbee", "dmr: node xbee"))]
     assert told == ["fault: node xbee_bridge killed", "node xbee_bridge died", "node xbee_bridge respawned"], told
-    killed = back = BRIDGE_KILLED  # the dead bridge publishes no voltage: what follows is the respawned one's
     stops_before = int(diagnostics(first, "dmr_sim")[-1][1]["watchdog_stops"])  # the unplug's, before the recorder's kill
     assert int(diagnostics(msgs, "dmr_sim")[-1][1]["watchdog_stops"]) > stops_before  # the robot stopped itself
-    volts = [(t - start, m) for t, m in msgs[WHEEL_VOLTAGE.name] if t - start > back]
+    # the dead bridge publishes no voltage: what follows its kill is the respawned one's
+    volts = [(t - start, m) for t, m in msgs[WHEEL_VOLTAGE.name] if t - start > BRIDGE_KILLED]
     driving = [t for t, m in volts if any(m.effort)]
-    assert len(driving) >= 20 and driving[-1] > RUN_END - 1.0, (back, driving[:3], driving[-3:])
+    assert len(driving) >= 20 and driving[-1] > RUN_END - 1.0, (driving[:3], driving[-3:])
     s = series(respawned, msgs)
     error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])  # grown while the robot stood, then caught up
-    assert error[window(s, RUN_END - 1.0, RUN_END)].mean() < 0.5 * error[window(s, killed, RUN_END)].max()
+    assert error[window(s, RUN_END - 1.0, RUN_END)].mean() < 0.5 * error[window(s, BRIDGE_KILLED, RUN_END)].max()
