@@ -11,11 +11,12 @@ from graph_run import launch  # noqa: E402
 
 @pytest.fixture(scope="session")
 def fast_runs(tmp_path_factory):
-    """Two lockstep runs of the same scenario and seed."""
+    """Two lockstep runs of the same scenario and seed: one process per node, then every node
+    composed in one process (`--compose`)."""
     out = []
-    for i in range(2):
+    for i, layout in enumerate(((), ("--compose",))):
         d = tmp_path_factory.mktemp(f"fast{i}")
-        result, bags = launch(d, "--fast", "--duration", "20", domain_offset=i)
+        result, bags = launch(d, "--fast", "--duration", "20", *layout, domain_offset=i)
         assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
         out.append((result, bags[0]))
     return out

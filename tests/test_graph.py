@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dmr_common.topics import TOPICS, WHEEL_VOLTAGE
+from dmr_common.topics import TOPICS, TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
 from graph_run import DOMAIN, descendant, launch, launch_cmd
 
 from dmr_bringup.analysis import bag_metrics, load
@@ -39,10 +39,6 @@ def kill_mid_run(tmp_path, domain_offset, module, after):
     return proc.returncode, "".join(out) + rest, sorted(Path(tmp_path).glob("*.mcap"))[0]
 
 
-def ground_truth_bytes(bag):
-    return [data for topic, _, data, _ in read_messages(bag) if topic == "/dmr/ground_truth/leader"]
-
-
 def test_fast_graph_closes_the_loop_like_the_library(fast_runs):
     result, bag = fast_runs[0]
     graph = bag_metrics(bag, transient=10.0)["e_rms"]
@@ -68,9 +64,14 @@ def test_bag_holds_every_topic_with_plausible_counts(fast_runs):
     assert not list(bag.parent.glob(".run_*"))  # a clean run leaves only its bag
 
 
-def test_fast_mode_is_deterministic(fast_runs):
-    a, b = (ground_truth_bytes(bag) for _, bag in fast_runs)
-    assert len(a) > 150 and a == b
+def test_fast_mode_is_deterministic_in_one_process_or_many(fast_runs):
+    """The second run composed every node in one process: the same bytes on every data topic, as
+    a node keeps its name, parameters and topics there (and lockstep repeats)."""
+    (_, one_each), (composed, in_one) = fast_runs
+    assert "[composed] " in composed.stdout and "[controller] " not in composed.stdout
+    for topic in (TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE):
+        a, b = ([data for _, _, data, _ in read_messages(bag, [topic.name])] for bag in (one_each, in_one))
+        assert len(a) > 150 and a == b, topic.name
 
 
 def test_lockstep_has_one_voltage_per_period(fast_runs):
@@ -162,6 +163,15 @@ def test_a_positional_scenario_is_never_ignored(tmp_path):
     assert result.returncode == 2 and "no_such_scenario" in result.stderr and not bags
     result, bags = launch(tmp_path, "trial2_lane_change", "--scenario", "trial1_sinusoid", domain_offset=5, timeout=60)
     assert result.returncode == 2 and "two scenarios" in result.stderr and not bags
+
+
+def test_compose_refuses_a_node_that_must_die_alone(tmp_path):
+    """A composed node dies with its process: --compose and a respawn or kill of the same node is a
+    start-up error, before any node runs; so is a node the run does not have."""
+    result, bags = launch(tmp_path, "--compose", "--respawn", "estimator", domain_offset=5, timeout=60)
+    assert result.returncode == 2 and "--compose: estimator is killed by a fault or respawned" in result.stderr and not bags
+    result, bags = launch(tmp_path, "--compose", "controller,viewer", domain_offset=5, timeout=60)  # launch() runs without a viewer
+    assert result.returncode == 2 and "--compose: viewer not in this run" in result.stderr and not bags
 
 
 def test_running_graph_matches_its_description(tmp_path, ros, wait_for):

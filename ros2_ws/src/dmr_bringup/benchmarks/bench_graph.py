@@ -6,6 +6,8 @@
    pose's stamp; the recorder logs their arrival); in lockstep, the wall time from a period's
    /clock to each of those, at a probe subscriber.
 3. Recorder drops at the graph's full rate: messages per periodic topic against the periods run.
+   Each of 1.-3. twice: one process per node, and every node composed in one process
+   (`--compose`).
 4. The live view's cost: the same --fast run without the viewer (--no-view), with it, with a
    WebSocket client reading every channel, and with one that subscribes to every channel and
    never reads; wall time against the run without the viewer (goal: within 10 %).
@@ -81,6 +83,7 @@ VIEW_CASES = (
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="dmr bench graph", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--view-only", action="store_true", help="only the live view's cost (4.)")
+    parser.add_argument("--no-view-cost", action="store_true", help="leave out the live view's cost (4.)")
     parser.add_argument(
         "--rounds",
         type=int,
@@ -92,7 +95,11 @@ def main(argv=None):
         parser.error("--rounds must be >= 1")
     with tempfile.TemporaryDirectory() as tmp:
         if not args.view_only:
-            latency_and_drops(tmp)
+            for mode, extra in PROCESS_MODES:
+                print(f"== {mode}")
+                latency_and_drops(Path(tmp) / mode.replace(" ", "_"), extra)
+        if args.no_view_cost:
+            return 0
         walls = {name: [] for name, _, _ in VIEW_CASES}
         for k in range(args.rounds):
             for name, extra, client in VIEW_CASES:
@@ -108,8 +115,11 @@ def main(argv=None):
     return 0
 
 
-def latency_and_drops(tmp):
-    wall, bag = launch(Path(tmp) / "fast", "--fast", "--duration", "60")
+PROCESS_MODES = (("one process per node", ()), ("composed", ("--compose",)))
+
+
+def latency_and_drops(tmp, extra=()):
+    wall, bag = launch(Path(tmp) / "fast", "--fast", "--duration", "60", *extra)
     print(f"--fast, 60 s scenario: {wall:.1f} s wall, {60.0 / wall:.1f}x real time")
     counts = {}
     for topic, _, _, _ in read_messages(bag):
@@ -118,7 +128,7 @@ def latency_and_drops(tmp):
     drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
 
-    wall, bag = launch(Path(tmp) / "rt", "--duration", "20")
+    wall, bag = launch(Path(tmp) / "rt", "--duration", "20", *extra)
     arrivals = {t: {} for t in HOPS}
     for topic, _, data, log_time in read_messages(bag, topics=HOPS):
         stamp = deserialize_message(data, TOPICS[topic].msg_class).header.stamp
@@ -128,7 +138,7 @@ def latency_and_drops(tmp):
     print_hops(origin, arrivals)
 
     print("lockstep, wall time per period (-> arrival at a probe subscriber after the period's /clock):")
-    lockstep_hops(Path(tmp) / "hops")
+    lockstep_hops(extra)
 
 
 HOPS = [LEADER_POSE.name, VELOCITY_ESTIMATE.name, WHEEL_TORQUE.name, WHEEL_VOLTAGE.name]  # along the loop
@@ -146,7 +156,7 @@ def print_hops(origin: dict, arrivals: dict):
         previous = topic
 
 
-def lockstep_hops(out):
+def lockstep_hops(extra=()):
     import rclpy
 
     from dmr_bringup.supervisor import ros_environment
@@ -166,7 +176,7 @@ def lockstep_hops(out):
     for topic in arrivals:
         node.create_subscription(TOPICS[topic].msg_class, topic, on(topic), TOPICS[topic].qos(100))
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--fast", "--duration", "30", "--no-view", "--no-record",
-           "--domain-id", "96"]  # fmt: skip
+           "--domain-id", "96", *extra]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     while proc.poll() is None:
         rclpy.spin_once(node, timeout_sec=0.01)

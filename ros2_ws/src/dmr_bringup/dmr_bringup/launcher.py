@@ -89,9 +89,10 @@ def _respawned(name: str, params: dict, count: int) -> dict:
 
 def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: int | None, settle: float,
         hardware: Hardware | None = None, checks: StartChecks = StartChecks(), robot: str = "emulator",
-        respawn: Respawn = Respawn(), view: View | None = DEFAULT_VIEW) -> int:  # fmt: skip
+        respawn: Respawn = Respawn(), view: View | None = DEFAULT_VIEW, compose: tuple = ()) -> int:  # fmt: skip
     """One run in `run_dir` (its bag there unless not `record`); 0 when it ran to its end. robot
-    "firmware": the leader firmware in simavr at the far end of the link instead of the emulator."""
+    "firmware": the leader firmware in simavr at the far end of the link instead of the emulator.
+    `compose`: these nodes in one process ("all": every node of the run)."""
     run_dir = run_dir.resolve()
     stamp = f"{time.strftime('%Y%m%d_%H%M%S')}_{os.getpid()}"
     bag = str(run_dir / f"dmr_{scenario.name}_{stamp}.mcap") if record else None
@@ -106,6 +107,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     absent = sorted({k.node for k in kills} - set(params))
     if absent:
         raise ValueError(f"fault 'kill': {', '.join(absent)} not in this run (its nodes: {', '.join(params)})")
+    compose = _composed(compose, params, respawn, kills)
     run_dir.mkdir(parents=True, exist_ok=True)
     events = []  # (level, text) of deaths and respawns, published on /diagnostics from the loop
     supervisor = Supervisor(
@@ -143,8 +145,13 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: interrupted.set())
     try:
-        for spec in nodes_for(hardware is not None, record=bag is not None, view=view is not None):
-            supervisor.start(spec, params[spec.name])
+        specs = nodes_for(hardware is not None, record=bag is not None, view=view is not None)
+        composed = [s for s in specs if s.name in compose]
+        for spec in specs:
+            if spec not in composed:
+                supervisor.start(spec, params[spec.name])
+            elif spec is composed[-1]:  # when the nodes before it (and what they need) have started
+                supervisor.start_composed(composed, params)
         t_up = time.monotonic()
         _wait_for_graph(node, supervisor, handshake, interrupted)
         connected = time.monotonic() - t_up
@@ -156,7 +163,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         mode = "lockstep" if fast else "real time"
         print(f"dmr: graph connected {connected:.1f} s after its processes started", flush=True)
         if view is not None:
-            supervisor.children["viewer"].announce_view("dmr")
+            supervisor.children[supervisor.process_of["viewer"]].announce_view("dmr")
         print(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)", flush=True)
         tty = sys.stdout.isatty()
         while not interrupted.is_set():
@@ -202,6 +209,21 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     return code
 
 
+def _composed(compose, params: dict, respawn: Respawn, kills) -> tuple:
+    """The nodes to run in one process (none, or two or more), checked against the run."""
+    names = tuple(params) if compose == "all" else tuple(compose)
+    unknown = sorted(set(names) - set(params))
+    if unknown:
+        raise ValueError(f"--compose: {', '.join(unknown)} not in this run (its nodes: {', '.join(params)})")
+    # a composed node cannot die alone: its process holds the others
+    clash = sorted(set(names) & ({k.node for k in kills} | set(respawn.nodes)))
+    if clash:
+        raise ValueError(
+            f"--compose: {', '.join(clash)} is killed by a fault or respawned, and a composed node dies with the others; leave it out"
+        )
+    return names if len(names) > 1 else ()
+
+
 def _summary(bag: str, transient: float):
     try:
         m = bag_metrics(bag, transient=transient)
@@ -217,7 +239,7 @@ def _summary(bag: str, transient: float):
 
 def _wait_for_graph(node, supervisor: Supervisor, handshake: Handshake, interrupted, timeout=60.0):
     """Until the start handshake says every running node has matched every other."""
-    names = sorted(supervisor.children)
+    names = sorted(supervisor.nodes())
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and not interrupted.is_set():
         rclpy.spin_once(node, timeout_sec=0.02)
@@ -344,6 +366,13 @@ def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument(
         "--view-host", default=View.host, help="sim, hardware: the address the viewer listens on (0.0.0.0: the lab network; see README)"
     )
+    parser.add_argument(
+        "--compose",
+        nargs="?",
+        const="all",
+        metavar="NODE,...",
+        help="sim, hardware: run these nodes (default: all) in one process on one executor, each with its own name, parameters and topics",
+    )
     parser.add_argument("--respawn", metavar="NODE,...", help="sim, hardware: nodes to start again when they die")
     parser.add_argument("--respawn-delay", type=float, default=Respawn.delay, help="seconds between a death and the respawn")
 
@@ -383,9 +412,11 @@ def main(argv=None) -> int:
         if not 0 <= args.view_port < 65536:
             raise ValueError(f"--view-port must be 0..65535, got {args.view_port}")
         view = None if args.no_view else View(args.view_host, args.view_port)
+        compose = "all" if args.compose == "all" else tuple(n for n in (args.compose or "").split(",") if n)
         return run(
-            scenario, args.fast, record_dir, not args.no_record, args.domain_id, args.settle, hardware, checks, args.robot, respawn, view
-        )
+            scenario, args.fast, record_dir, not args.no_record, args.domain_id, args.settle, hardware, checks, args.robot, respawn, view,
+            compose,
+        )  # fmt: skip
     except (OSError, ValueError, RuntimeError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2

@@ -24,20 +24,29 @@ from pathlib import Path
 
 import yaml
 
-from .graph import NodeSpec
+from .graph import BY_NAME, NodeSpec
 
 
 class LaunchError(RuntimeError):
     pass
 
 
+COMPOSED = "composed"  # the process that holds the composed nodes (dmr_bringup.compose)
+
+
 class Child:
-    def __init__(self, spec: NodeSpec, params_file: Path, env: dict):
-        self.name, self.spec = spec.name, spec
+    """One process: a node of the graph, or several composed in one (`specs`)."""
+
+    def __init__(self, name: str, specs: list[NodeSpec], params_file: Path, env: dict):
+        self.name, self.specs = name, specs
         self.lines = []
-        cmd = [sys.executable, "-u", "-m", spec.module, "--ros-args", "--params-file", str(params_file)]
-        if spec.name in os.environ.get("DMR_PROFILE", "").split(","):  # a developer's look inside: cProfile to ./dmr_profile_NAME.prof
-            cmd[2:2] = ["-m", "cProfile", "-o", f"dmr_profile_{spec.name}.prof"]
+        if len(specs) == 1:
+            cmd = [sys.executable, "-u", "-m", specs[0].module]
+        else:
+            cmd = [sys.executable, "-u", "-m", "dmr_bringup.compose", *[s.name for s in specs]]
+        cmd += ["--ros-args", "--params-file", str(params_file)]
+        if name in os.environ.get("DMR_PROFILE", "").split(","):  # a developer's look inside: cProfile to ./dmr_profile_NAME.prof
+            cmd[2:2] = ["-m", "cProfile", "-o", f"dmr_profile_{name}.prof"]
         self.popen = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True
         )  # our Ctrl-C reaches the children through us, in order
@@ -70,7 +79,7 @@ class Child:
 
     def announce_view(self, prog: str, timeout: float = 30.0) -> str:
         """The viewer's address, from its ready line, printed with how to open it in Foxglove."""
-        address = self.wait_line(self.spec.ready_line, timeout).split()[-1]
+        address = self.wait_line(BY_NAME["viewer"].ready_line, timeout).split()[-1]
         print(f"{prog}: live view on {address} (Foxglove: Open connection > Foxglove WebSocket > {address})", flush=True)
         return address
 
@@ -115,17 +124,34 @@ class Supervisor:
         self.respawn_params = respawn_params or (lambda name, params, count: params)
         self.on_event = on_event or (lambda level, text: None)
         self.respawns: Counter = Counter()
+        self.process_of: dict[str, str] = {}  # node name -> the name of the process it runs in
         self._specs, self._params, self._died = {}, {}, {}
 
     def start(self, spec: NodeSpec, params: dict, ready_timeout: float = 30.0) -> Child:
+        """The node `spec` in a process of its own."""
         self._specs[spec.name], self._params[spec.name] = spec, params
-        for name in spec.needs:
-            if name in self.children:
-                self.children[name].wait_line(self._specs[name].ready_line, ready_timeout)
-        file = self.work / f"{spec.name}.yaml"
-        file.write_text(yaml.safe_dump({spec.name: {"ros__parameters": params}}))
-        child = self.children[spec.name] = Child(spec, file, self.env)
+        return self._start(spec.name, [spec], ready_timeout)
+
+    def start_composed(self, specs: list[NodeSpec], params: dict, ready_timeout: float = 30.0) -> Child:
+        """The nodes `specs` in one process (COMPOSED), `params` {node: parameters}."""
+        for spec in specs:
+            self._specs[spec.name], self._params[spec.name] = spec, params[spec.name]
+        return self._start(COMPOSED, specs, ready_timeout)
+
+    def _start(self, name: str, specs: list[NodeSpec], ready_timeout: float) -> Child:
+        inside = {s.name for s in specs}
+        for needed in {n for s in specs for n in s.needs} - inside:
+            if needed in self.process_of:
+                self.children[self.process_of[needed]].wait_line(self._specs[needed].ready_line, ready_timeout)
+        file = self.work / f"{name}.yaml"
+        file.write_text(yaml.safe_dump({s.name: {"ros__parameters": self._params[s.name]} for s in specs}))
+        child = self.children[name] = Child(name, specs, file, self.env)
+        self.process_of.update({s.name: name for s in specs})
         return child
+
+    def nodes(self) -> list[str]:
+        """The graph's nodes running (or started) under this supervisor."""
+        return list(self.process_of)
 
     def kill(self, name: str):
         """SIGKILL a node (a fault: the process dies with no chance to clean up)."""
@@ -140,7 +166,8 @@ class Supervisor:
             if child.alive():
                 continue
             if name not in self.respawn:
-                raise LaunchError(f"node {name} died{during} (exit code {child.popen.returncode})")
+                what = f"node {name}" if len(child.specs) == 1 else f"the composed process (nodes {', '.join(s.name for s in child.specs)})"
+                raise LaunchError(f"{what} died{during} (exit code {child.popen.returncode})")
             if name not in self._died:
                 self._died[name] = now
                 self.on_event("error", f"node {name} died (exit code {child.popen.returncode}); respawning in {self.respawn_delay:g} s")

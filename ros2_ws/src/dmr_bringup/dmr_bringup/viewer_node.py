@@ -52,6 +52,7 @@ from .scene import Scene
 SCENE_INPUTS = BY_NAME["viewer"].subscribes  # leader and follower pose, reference, plan
 SCENE_CHANNEL = "/dmr/scene"
 TRANSFORMS_CHANNEL = "/tf"
+VIEW_REQUEST_POLL = 0.1  # s between looks at what the clients want (their subscribe / unsubscribe)
 _DECODED = {LEADER_POSE.name: "leader", FOLLOWER_POSE.name: "follower", REFERENCE.name: "reference", TRAJECTORY.name: "plan"}
 _IDENTITY = fg.Pose(position=fg.Vector3(x=0.0, y=0.0, z=0.0), orientation=fg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
 _MARKER_TYPES = {"arrow": Marker.ARROW, "cube": Marker.CUBE, "sphere": Marker.SPHERE, "line": Marker.LINE_STRIP}
@@ -85,14 +86,15 @@ class Viewer(DMRNode):
         self._view_requests = queue.SimpleQueue()  # (topic, +1 | -1) from the server's thread
         self._watchers = Counter()  # topic -> clients subscribed
         self._view_relays = {}  # topic -> the DDS subscription serving the clients (beyond SCENE_INPUTS)
-        self._view_guard = self.create_guard_condition(self._update_relays)  # wakes the executor for it
+        # a poll, not a guard condition: rclpy's EventsExecutor (dmr_common.node) has none
+        self.create_timer(VIEW_REQUEST_POLL, self._update_relays, clock=self.steady_clock)
         try:
             self.server = foxglove.start_server(
                 name="dmr",
                 host=cfg["host"],
                 port=int(cfg["port"]),
                 message_backlog_size=int(cfg["client_backlog"]),
-                server_listener=_Wanted(self._view_requests, self._view_guard),
+                server_listener=_Wanted(self._view_requests),
             )
         except Exception as exc:  # the SDK's own error type; a port in use, an address not ours
             raise ParameterError(f"parameters 'host', 'port': cannot serve ws://{cfg['host']}:{cfg['port']}: {exc}") from exc
@@ -115,6 +117,8 @@ class Viewer(DMRNode):
 
     def _update_relays(self):
         """Subscribe on DDS what some client wants, drop what none wants any more (executor thread)."""
+        if self._view_requests.empty():
+            return
         while not self._view_requests.empty():
             topic, change = self._view_requests.get()
             self._watchers[topic] += change
@@ -216,16 +220,14 @@ def _point3(x, y, z) -> fg.Point3:
 class _Wanted(foxglove.websocket.ServerListener):
     """The server's subscribe / unsubscribe events, handed to the executor's thread."""
 
-    def __init__(self, wanted: queue.SimpleQueue, guard):
-        self.wanted, self.guard = wanted, guard
+    def __init__(self, wanted: queue.SimpleQueue):
+        self.wanted = wanted
 
     def on_subscribe(self, client, channel):
         self.wanted.put((channel.topic, 1))
-        self.guard.trigger()
 
     def on_unsubscribe(self, client, channel):
         self.wanted.put((channel.topic, -1))
-        self.guard.trigger()
 
 
 def _quaternion(yaw):

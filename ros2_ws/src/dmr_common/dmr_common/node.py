@@ -20,6 +20,7 @@ A bad value stops start-up with a message naming the parameter (exit status 2).
 from __future__ import annotations
 
 import math
+import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -29,7 +30,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from . import handshake
@@ -209,27 +211,55 @@ class DMRNode(Node):
     @classmethod
     def main(cls, args=None) -> int:
         """rclpy boilerplate: init, construct, spin until Ctrl-C / SIGTERM, then on_shutdown()."""
-        rclpy.init(args=args)
-        node = None
-        code = 0
-        try:
-            node = cls()
-            rclpy.spin(node)
-        except ParameterError as exc:
-            print(f"[{cls.__name__}] invalid configuration: {exc}", file=sys.stderr, flush=True)
-            code = 2
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        except Exception:
-            if rclpy.ok():
-                raise
-            # a callback cut short by the shutdown (SIGTERM in the middle of a publish): the stop wins
-        finally:
-            if node is not None:
-                node.on_shutdown()
-                node.destroy_node()
-            rclpy.try_shutdown()
-        return code
+        return spin_nodes([cls], args)
+
+
+EXECUTORS = ("events", "single")
+
+
+def make_executor():
+    """rclpy's EventsExecutor (experimental in Jazzy; its event queue is C++): a lockstep run here
+    took 0.6x the wall time of one on the SingleThreadedExecutor, which builds its wait set anew
+    from every entity of its nodes on each wake, about a millisecond each time. It has no guard
+    conditions (no node here uses one). DMR_EXECUTOR=single: rclpy's default executor instead."""
+    choice = os.environ.get("DMR_EXECUTOR", "events")
+    if choice not in EXECUTORS:
+        raise SystemExit(f"DMR_EXECUTOR={choice!r}: one of {', '.join(EXECUTORS)}")
+    return EventsExecutor() if choice == "events" else SingleThreadedExecutor()
+
+
+def spin_nodes(classes, args=None) -> int:
+    """Construct the nodes `classes` in order and spin them on one executor until Ctrl-C /
+    SIGTERM; then each one's on_shutdown() in reverse order (the last started stops first, as the
+    launcher stops processes). One class: a node's own process; several: a composed process
+    (dmr_bringup.compose). Exit status 2, naming the node, when its parameters are invalid."""
+    rclpy.init(args=args)
+    executor = make_executor()
+    nodes = []
+    code = 0
+    cls = None
+    try:
+        for cls in classes:
+            nodes.append(cls())
+            executor.add_node(nodes[-1])
+        while rclpy.ok():  # not executor.spin(): the EventsExecutor's never runs a callback in this rclpy
+            executor.spin_once(timeout_sec=1.0)
+    except ParameterError as exc:
+        print(f"[{cls.__name__}] invalid configuration: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # a callback cut short by the shutdown (SIGTERM in the middle of a publish): the stop wins
+    finally:
+        for node in reversed(nodes):
+            node.on_shutdown()
+            node.destroy_node()
+        executor.shutdown(timeout_sec=0.0)
+        rclpy.try_shutdown()
+    return code
 
 
 def status(name: str, message: str, level=OK, hardware_id: str = "", **values) -> DiagnosticStatus:
