@@ -6,8 +6,9 @@
    pose's stamp; the recorder logs their arrival); in lockstep, the wall time from a period's
    /clock to each of those, at a probe subscriber.
 3. Recorder drops at the graph's full rate: messages per periodic topic against the periods run.
-   Each of 1.-3. twice: one process per node, and every node composed in one process
-   (`--compose`).
+   Each of 1.-3. three times: one process per node on rclpy's SingleThreadedExecutor (the
+   baseline, DMR_EXECUTOR=single), the same on the EventsExecutor (the default), and every node
+   composed in one process (`--compose`).
 4. The live view's cost: the same --fast run without the viewer (--no-view), with it, with a
    WebSocket client reading every channel, and with one that subscribes to every channel and
    never reads; wall time against the run without the viewer (goal: within 10 %).
@@ -16,6 +17,7 @@
 import argparse
 import asyncio
 import json
+import os
 import re
 import subprocess
 import sys
@@ -32,10 +34,11 @@ from dmr_bringup.bag import read_messages
 from dmr_bringup.recorder import PERIODIC_TOPICS
 
 
-def launch(out, *args, client=None):
-    """One run; `client`: "reading" or "stalled", a WebSocket client on the viewer meanwhile."""
+def launch(out, *args, client=None, env=None):
+    """One run; `client`: "reading" or "stalled", a WebSocket client on the viewer meanwhile;
+    `env`: environment variables for it."""
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--record", str(out), "--domain-id", "97", "--view-port", "0", *args]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, **(env or {})})
     lines = []
     for line in proc.stdout:
         lines.append(line)
@@ -95,9 +98,12 @@ def main(argv=None):
         parser.error("--rounds must be >= 1")
     with tempfile.TemporaryDirectory() as tmp:
         if not args.view_only:
-            for mode, extra in PROCESS_MODES:
+            speeds = {}
+            for k, (mode, extra, env) in enumerate(PROCESS_MODES):
                 print(f"== {mode}")
-                latency_and_drops(Path(tmp) / mode.replace(" ", "_"), extra)
+                speeds[mode] = latency_and_drops(Path(tmp) / f"mode{k}", extra, env)
+            base = speeds[PROCESS_MODES[0][0]]
+            print("--fast 60 s scenario, wall time against the baseline: " + "; ".join(f"{m} {w / base:.2f}x" for m, w in speeds.items()))
         if args.no_view_cost:
             return 0
         walls = {name: [] for name, _, _ in VIEW_CASES}
@@ -115,11 +121,17 @@ def main(argv=None):
     return 0
 
 
-PROCESS_MODES = (("one process per node", ()), ("composed", ("--compose",)))
+PROCESS_MODES = (
+    ("one process per node, SingleThreadedExecutor (baseline)", (), {"DMR_EXECUTOR": "single"}),
+    ("one process per node, EventsExecutor", (), {}),
+    ("composed, EventsExecutor", ("--compose",), {}),
+)
 
 
-def latency_and_drops(tmp, extra=()):
-    wall, bag = launch(Path(tmp) / "fast", "--fast", "--duration", "60", *extra)
+def latency_and_drops(tmp, extra=(), env=None) -> float:
+    """1.-3. for one layout; returns the --fast run's wall time."""
+    wall, bag = launch(Path(tmp) / "fast", "--fast", "--duration", "60", *extra, env=env)
+    fast_wall = wall
     print(f"--fast, 60 s scenario: {wall:.1f} s wall, {60.0 / wall:.1f}x real time")
     counts = {}
     for topic, _, _, _ in read_messages(bag):
@@ -128,7 +140,7 @@ def latency_and_drops(tmp, extra=()):
     drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
 
-    wall, bag = launch(Path(tmp) / "rt", "--duration", "20", *extra)
+    wall, bag = launch(Path(tmp) / "rt", "--duration", "20", *extra, env=env)
     arrivals = {t: {} for t in HOPS}
     for topic, _, data, log_time in read_messages(bag, topics=HOPS):
         stamp = deserialize_message(data, TOPICS[topic].msg_class).header.stamp
@@ -138,7 +150,8 @@ def latency_and_drops(tmp, extra=()):
     print_hops(origin, arrivals)
 
     print("lockstep, wall time per period (-> arrival at a probe subscriber after the period's /clock):")
-    lockstep_hops(extra)
+    lockstep_hops(extra, env)
+    return fast_wall
 
 
 HOPS = [LEADER_POSE.name, VELOCITY_ESTIMATE.name, WHEEL_TORQUE.name, WHEEL_VOLTAGE.name]  # along the loop
@@ -156,7 +169,7 @@ def print_hops(origin: dict, arrivals: dict):
         previous = topic
 
 
-def lockstep_hops(extra=()):
+def lockstep_hops(extra=(), env=None):
     import rclpy
 
     from dmr_bringup.supervisor import ros_environment
@@ -177,7 +190,7 @@ def lockstep_hops(extra=()):
         node.create_subscription(TOPICS[topic].msg_class, topic, on(topic), TOPICS[topic].qos(100))
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--fast", "--duration", "30", "--no-view", "--no-record",
            "--domain-id", "96", *extra]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, **(env or {})})
     while proc.poll() is None:
         rclpy.spin_once(node, timeout_sec=0.01)
     node.destroy_node()
