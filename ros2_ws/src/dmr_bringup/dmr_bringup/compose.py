@@ -3,10 +3,11 @@ graph in one process, on one executor (what a ROS 2 component container does for
 Each keeps its name, its parameters (its own section of the parameter file) and its topics; only
 the process is shared. `./dmr launch sim --compose` runs it.
 
-Why: every message between processes wakes a process, and each wake of rclpy's executor costs
-about a millisecond here; in one process a period's chain of callbacks runs on one thread.
-What it costs: a node that dies takes the others with it (no kill faults, no respawn of a
-composed node), and the nodes share one core.
+Why: fewer processes to start and to wake per message. Measured (`./dmr bench graph`): on
+rclpy's SingleThreadedExecutor composing was slower (one wait set of every node's entities,
+rebuilt on each wake, on one core); on the EventsExecutor, the default, a `--fast` run takes
+about the time it takes with one process per node. What it costs: a node that dies takes the
+others with it (no kill faults, no respawn of a composed node), and the nodes share one core.
 """
 
 from __future__ import annotations

@@ -90,7 +90,7 @@ def _respawned(name: str, params: dict, count: int) -> dict:
 
 def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: int | None, settle: float,
         hardware: Hardware | None = None, checks: StartChecks = StartChecks(), robot: str = "emulator",
-        respawn: Respawn = Respawn(), view: View | None = DEFAULT_VIEW, compose: tuple = ()) -> int:  # fmt: skip
+        respawn: Respawn = Respawn(), view: View | None = DEFAULT_VIEW, compose: tuple | str = ()) -> int:  # fmt: skip
     """One run in `run_dir` (its bag there unless not `record`); 0 when it ran to its end. robot
     "firmware": the leader firmware in simavr at the far end of the link instead of the emulator.
     `compose`: these nodes in one process ("all": every node of the run)."""

@@ -219,7 +219,7 @@ EXECUTORS = ("events", "single")
 
 def make_executor():
     """rclpy's EventsExecutor (experimental in Jazzy; its event queue is C++): a lockstep run here
-    took 0.6x the wall time of one on the SingleThreadedExecutor, which builds its wait set anew
+    took about half the wall time of one on the SingleThreadedExecutor, which builds its wait set anew
     from every entity of its nodes on each wake, about a millisecond each time. It has no guard
     conditions (no node here uses one). DMR_EXECUTOR=single: rclpy's default executor instead."""
     choice = os.environ.get("DMR_EXECUTOR", "events")

@@ -57,3 +57,53 @@ def test_errors_name_the_parameter():
         make(**{"limits.gain": 0.0})
     with pytest.raises(ParameterError, match="'limits.gain'"):
         make(**{"limits.gain": "high"})
+
+
+TICKER = """
+from dmr_common.node import DMRNode, spin_nodes
+
+class Ticker(DMRNode):
+    def __init__(self):
+        super().__init__("ticker")
+        self.create_timer(0.05, lambda: print("tick", flush=True), clock=self.steady_clock)
+
+    def on_shutdown(self):
+        print("stopped", flush=True)
+
+raise SystemExit(spin_nodes([Ticker]))
+"""
+
+
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_a_node_runs_its_callbacks_and_stops_cleanly_on_either_executor(executor):
+    """DMR_EXECUTOR picks rclpy's EventsExecutor (default) or SingleThreadedExecutor; on both the
+    timers fire (the EventsExecutor's own spin() runs none in this rclpy: spin_nodes loops
+    spin_once) and SIGINT ends the spin with on_shutdown()."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    env = {**os.environ, "DMR_EXECUTOR": executor}
+    proc = subprocess.Popen([sys.executable, "-u", "-c", TICKER], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    watchdog = threading.Timer(30.0, proc.kill)  # a node that never ticks fails the test, not hangs it
+    watchdog.start()
+    try:
+        lines = [proc.stdout.readline() for _ in range(3)]
+        assert lines == ["tick\n"] * 3, lines
+    finally:
+        watchdog.cancel()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0 and out.rstrip().endswith("stopped"), out
+
+
+def test_an_unknown_executor_is_refused_by_name():
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "DMR_EXECUTOR": "multi"}
+    result = subprocess.run([sys.executable, "-c", TICKER], capture_output=True, text=True, env=env, timeout=60)
+    assert result.returncode != 0 and "DMR_EXECUTOR='multi': one of events, single" in result.stderr
