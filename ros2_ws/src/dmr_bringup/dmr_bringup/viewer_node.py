@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import functools
 import queue
+import struct
 from collections import Counter
 
 import foxglove
+import numpy as np
 from dmr_common.conversions import pose_tuple, quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
 from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.stamp_sync import StampSync
@@ -105,7 +107,6 @@ class Viewer(DMRNode):
         self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_CHANNEL)
         self.transforms_channel = foxglove.channels.FrameTransformsChannel(TRANSFORMS_CHANNEL)
         self.relayed = 0
-        self._markers = {}  # see _marker_array
         self.channels = {}
         for topic in TOPICS.values():
             schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
@@ -172,7 +173,7 @@ class Viewer(DMRNode):
             self.scene.set_reference((t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation)))
         stamp = leader.header.stamp
         shapes = self.scene.shapes()
-        self.markers_pub.publish(_marker_array(shapes, stamp, self._markers))
+        self.markers_pub.publish(_marker_array_cdr(shapes, stamp))
         error = self.scene.tracking_error()
         if error is not None:
             msg = Vector3Stamped()
@@ -208,11 +209,6 @@ class Viewer(DMRNode):
 
 # a point of the plan or a trail is drawn in many messages: made once (most of a scene's cost)
 @functools.lru_cache(maxsize=8192)
-def _point(x, y, z) -> Point:
-    return Point(x=float(x), y=float(y), z=float(z))
-
-
-@functools.lru_cache(maxsize=8192)
 def _point3(x, y, z) -> fg.Point3:
     return fg.Point3(x=float(x), y=float(y), z=float(z))
 
@@ -235,37 +231,84 @@ def _quaternion(yaw):
     return fg.Quaternion(x=x, y=y, z=z, w=w)
 
 
-def _marker_array(shapes, stamp, cache: dict) -> MarkerArray:
+def _marker_array(shapes, stamp) -> MarkerArray:
     """The shapes but the plan as markers in `world`, after a DELETEALL (a shape that is gone
-    leaves no ghost).
-    `cache`: (namespace, id) -> the Marker drawn there last time, updated in place (a message's
-    constructor costs more than the drawing)."""
-    out = MarkerArray()
-    clear = cache.get(None)
-    if clear is None:
-        clear = cache[None] = Marker(action=Marker.DELETEALL)
-        clear.header.frame_id = WORLD_FRAME
-    out.markers.append(clear)
+    leaves no ghost). The reference for _marker_array_cdr, which the viewer publishes."""
+    clear = Marker(action=Marker.DELETEALL)
+    clear.header.frame_id = WORLD_FRAME
+    out = MarkerArray(markers=[clear])
     ids = {}
     for s in shapes:
         if s.ns == "plan":
             continue  # /dmr/path draws it (latched, once): not in every period's message
-        key = (s.ns, ids.setdefault(s.ns, 0))
-        ids[s.ns] += 1
-        m = cache.get(key)
-        if m is None:
-            m = cache[key] = Marker(ns=s.ns, id=key[1], action=Marker.ADD)
-            m.header.frame_id = WORLD_FRAME
-        m.type = _MARKER_TYPES[s.kind]
-        m.header.stamp = stamp
+        ids[s.ns] = ids.get(s.ns, -1) + 1
+        m = Marker(ns=s.ns, id=ids[s.ns], action=Marker.ADD, type=_MARKER_TYPES[s.kind])
+        m.header.frame_id, m.header.stamp = WORLD_FRAME, stamp
         m.pose.position.x, m.pose.position.y, m.pose.position.z = float(s.x), float(s.y), float(s.z)
         o = m.pose.orientation
         o.x, o.y, o.z, o.w = yaw_to_quaternion(s.yaw)
         m.scale.x, m.scale.y, m.scale.z = (float(v) for v in s.size)
         m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in s.color)
-        m.points = [_point(x, y, s.z) for x, y in s.points]
+        m.points = [Point(x=float(x), y=float(y), z=float(s.z)) for x, y in s.points]
         out.markers.append(m)
     return out
+
+
+def _marker_array_cdr(shapes, stamp) -> bytes:
+    """_marker_array(shapes, stamp) as its CDR bytes (what rclpy would publish), written with
+    struct: rclpy's conversion of the Python message (a Point object per trail position) took
+    2.5 ms per period here, most of the viewer's cost in a --fast run. Held byte for byte against
+    rclpy's serialize_message in the tests."""
+    out = bytearray(b"\x00\x01\x00\x00")  # CDR, little endian; alignment counts from after it
+
+    def align(n):
+        out.extend(b"\x00" * (-(len(out) - 4) % n))
+
+    def string(text):
+        data = text.encode()
+        align(4)
+        out.extend(struct.pack("<I", len(data) + 1) + data + b"\x00")
+
+    def marker(ns, marker_id, kind, action, when, pose=(0.0,) * 6 + (1.0,), scale=(0.0,) * 3, color=(0.0,) * 4, points=()):
+        align(4)
+        out.extend(struct.pack("<iI", *when))
+        string(WORLD_FRAME)
+        string(ns)
+        align(4)
+        out.extend(struct.pack("<iii", marker_id, kind, action))
+        align(8)
+        out.extend(struct.pack("<10d", *pose, *scale))
+        out.extend(struct.pack("<4fiI?", *color, 0, 0, False))  # color, lifetime 0, frame_locked
+        align(4)
+        out.extend(struct.pack("<I", len(points)))
+        if points:
+            align(8)
+            out.extend(np.asarray(points, dtype="<f8").tobytes())
+        align(4)
+        out.extend(struct.pack("<I", 0))  # colors
+        string("")  # texture_resource
+        align(4)
+        out.extend(struct.pack("<iI", 0, 0))  # texture: header stamp
+        string("")  # texture frame_id
+        string("")  # texture format
+        align(4)
+        out.extend(struct.pack("<II", 0, 0))  # texture data, uv_coordinates
+        string("")  # text
+        string("")  # mesh_resource
+        string("")  # mesh_file filename
+        align(4)
+        out.extend(struct.pack("<I?", 0, False))  # mesh_file data, mesh_use_embedded_materials
+
+    drawn = [s for s in shapes if s.ns != "plan"]  # /dmr/path draws the plan
+    out.extend(struct.pack("<I", len(drawn) + 1))
+    marker("", 0, Marker.ARROW, Marker.DELETEALL, (0, 0))  # the DELETEALL first, unstamped as _marker_array's
+    ids = {}
+    for s in drawn:
+        ids[s.ns] = ids.get(s.ns, -1) + 1
+        pose = (float(s.x), float(s.y), float(s.z), *yaw_to_quaternion(s.yaw))
+        points = [(x, y, s.z) for x, y in s.points]
+        marker(s.ns, ids[s.ns], _MARKER_TYPES[s.kind], Marker.ADD, (stamp.sec, stamp.nanosec), pose, s.size, s.color, points)
+    return bytes(out)
 
 
 def _scene_update(shapes, when) -> fg.SceneUpdate:

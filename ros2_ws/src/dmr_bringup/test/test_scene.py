@@ -66,3 +66,32 @@ def test_a_long_plan_is_drawn_with_at_most_plan_points_from_start_to_end():
     scene.set_plan(plan)
     assert len(scene.plan) <= PLAN_POINTS + 1 and scene.plan[0] == plan[0] and scene.plan[-1] == plan[-1]
     assert set(scene.plan) <= set(plan)
+
+
+def test_the_viewer_writes_the_markers_as_rclpy_would_serialize_them():
+    """The viewer publishes /dmr/markers as CDR it writes itself (rclpy's conversion was most of
+    its cost): what rclpy reads back from it is what it reads back from its own serialization of
+    the MarkerArray, in as many bytes as rclpy's own
+    serialization, for a scene with trails and the reference and for one before any pose. (Not
+    byte for byte: rclpy leaves its alignment padding unset, it differs from call to call; ours
+    is zeros.)"""
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from dmr_bringup.viewer_node import _marker_array, _marker_array_cdr
+
+    def check(shapes):
+        ours, theirs = _marker_array_cdr(shapes, stamp), serialize_message(_marker_array(shapes, stamp))
+        assert deserialize_message(ours, MarkerArray) == deserialize_message(theirs, MarkerArray)  # float32 colours as read
+        assert len(ours) == len(theirs)
+
+    scene = _scene(trail_length=20)
+    stamp = Time(sec=12, nanosec=300_000_000)
+    check(scene.shapes())
+    for k in range(30):
+        t = 0.1 * k
+        scene.set_poses((t, 0.2 * math.sin(t), 0.3 - 0.01 * k), (t - 0.12, 0.0, 0.1 * math.cos(t)))
+        scene.set_reference((t + 0.01, 0.2 * math.sin(t), 0.3))
+        check(scene.shapes())
+    assert any(len(s.points) == 20 for s in scene.shapes())  # the trails are full
