@@ -257,8 +257,9 @@ def _marker_array(shapes, stamp) -> MarkerArray:
 def _marker_array_cdr(shapes, stamp) -> bytes:
     """_marker_array(shapes, stamp) as its CDR bytes (what rclpy would publish), written with
     struct: rclpy's conversion of the Python message (a Point object per trail position) took
-    2.5 ms per period here, most of the viewer's cost in a --fast run. Held byte for byte against
-    rclpy's serialize_message in the tests."""
+    2.5 ms per period here, most of the viewer's cost in a --fast run. The tests read it back
+    with rclpy beside rclpy's own serialization (not byte for byte: rclpy leaves the alignment
+    padding unset; ours is zeros)."""
     out = bytearray(b"\x00\x01\x00\x00")  # CDR, little endian; alignment counts from after it
 
     def align(n):
