@@ -17,7 +17,7 @@ fast as the graph goes; every node uses stamps, not arrival order, so runs repea
 --respawn NODE,...: those nodes are started again `--respawn-delay` s after they die (a
 respawned recorder writes a new file beside the first, `BAG.respawnN.mcap`); a death of any other
 node ends the run. The scenario's `kill` faults are the launcher's: it SIGKILLs the named node
-at that time of the run (in lockstep when it hears that /clock: a period or two late, as the
+at that time of the run (in lockstep when it hears that /clock: some periods late, as the
 graph runs on meanwhile). Every death, kill and respawn goes on /diagnostics as
 `launcher: supervisor`, so the bag holds it.
 """
