@@ -12,6 +12,9 @@
 4. The live view's cost: the same --fast run without the viewer (--no-view), with it, with a
    WebSocket client reading every channel, and with one that subscribes to every channel and
    never reads; wall time against the run without the viewer (goal: within 10 %).
+5. Start: the processes up to the graph connected (the launcher's figure; goal: 3 s at most), a
+   short --fast run with viewer and recorder, with Fast DDS's own discovery timing (the
+   baseline) and with DMR's profile (dmr_bringup/fastdds_profile.xml), interleaved.
 """
 
 import argparse
@@ -50,7 +53,8 @@ def launch(out, *args, client=None, env=None):
     if proc.returncode != 0:
         raise SystemExit(f"launch failed:\n{out_text[-3000:]}")
     wall = float(re.search(r"done after ([0-9.]+) s wall", out_text).group(1))
-    return wall, sorted(Path(out).glob("*.mcap"))[0]
+    connected = float(re.search(r"graph connected ([0-9.]+) s", out_text).group(1))
+    return wall, sorted(Path(out).glob("*.mcap"))[0], connected
 
 
 async def _client(address, kind):
@@ -87,6 +91,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="dmr bench graph", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--view-only", action="store_true", help="only the live view's cost (4.)")
     parser.add_argument("--no-view-cost", action="store_true", help="leave out the live view's cost (4.)")
+    parser.add_argument("--start-only", action="store_true", help="only the start (5.)")
+    parser.add_argument("--starts", type=int, default=5, help="launches per case for the start (5.); 0 leaves it out")
     parser.add_argument(
         "--rounds",
         type=int,
@@ -97,6 +103,8 @@ def main(argv=None):
     if args.rounds < 1:
         parser.error("--rounds must be >= 1")
     with tempfile.TemporaryDirectory() as tmp:
+        if args.start_only:
+            return start_times(Path(tmp), max(args.starts, 1))
         if not args.view_only:
             speeds = {}
             for k, (mode, extra, env) in enumerate(PROCESS_MODES):
@@ -104,6 +112,8 @@ def main(argv=None):
                 speeds[mode] = latency_and_drops(Path(tmp) / f"mode{k}", extra, env)
             base = speeds[PROCESS_MODES[0][0]]
             print("--fast 60 s scenario, wall time against the baseline: " + "; ".join(f"{m} {w / base:.2f}x" for m, w in speeds.items()))
+            if args.starts > 0:
+                start_times(Path(tmp), args.starts)
         if args.no_view_cost:
             return 0
         walls = {name: [] for name, _, _ in VIEW_CASES}
@@ -128,9 +138,34 @@ PROCESS_MODES = (
 )
 
 
+FASTDDS_DEFAULTS = """<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>
+  <participant profile_name="fastdds_defaults" is_default_profile="true"><rtps/></participant>
+</profiles></dds>
+"""
+
+
+def start_times(tmp: Path, runs: int) -> int:
+    """5.: seconds from the processes up to the graph connected, per discovery profile."""
+    from dmr_bringup.supervisor import FASTDDS_PROFILE
+
+    defaults = tmp / "fastdds_defaults.xml"
+    defaults.write_text(FASTDDS_DEFAULTS)
+    cases = {"Fast DDS's discovery timing (baseline)": defaults, "DMR's profile (fastdds_profile.xml)": FASTDDS_PROFILE}
+    times = {name: [] for name in cases}
+    for k in range(runs):
+        for j, (name, profile) in enumerate(cases.items()):
+            env = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
+            times[name].append(launch(tmp / f"start_{j}_{k}", "--fast", "--duration", "2", env=env)[2])
+    print(f"start, processes up to graph connected, {runs} launch(es) each (viewer and recorder on):")
+    for name, t in times.items():
+        print(f"  {name:40s} median {np.median(t):.1f} s, range {min(t):.1f}-{max(t):.1f} s")
+    return 0
+
+
 def latency_and_drops(tmp, extra=(), env=None) -> float:
     """1.-3. for one layout; returns the --fast run's wall time."""
-    wall, bag = launch(Path(tmp) / "fast", "--fast", "--duration", "60", *extra, env=env)
+    wall, bag, _ = launch(Path(tmp) / "fast", "--fast", "--duration", "60", *extra, env=env)
     fast_wall = wall
     print(f"--fast, 60 s scenario: {wall:.1f} s wall, {60.0 / wall:.1f}x real time")
     counts = {}
@@ -140,7 +175,7 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
 
-    wall, bag = launch(Path(tmp) / "rt", "--duration", "20", *extra, env=env)
+    wall, bag, _ = launch(Path(tmp) / "rt", "--duration", "20", *extra, env=env)
     arrivals = {t: {} for t in HOPS}
     for topic, _, data, log_time in read_messages(bag, topics=HOPS):
         stamp = deserialize_message(data, TOPICS[topic].msg_class).header.stamp

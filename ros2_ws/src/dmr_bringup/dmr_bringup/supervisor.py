@@ -97,10 +97,13 @@ class Child:
         self._thread.join(timeout=2.0)
 
 
+FASTDDS_PROFILE = Path(__file__).resolve().parent / "fastdds_profile.xml"  # why: in the file
+
+
 def ros_environment(domain_id: int | None) -> dict:
     """The children's environment (and ours, for the launcher's own node): the domain, discovery on
-    this host only and Fast DDS over UDP only unless the caller's environment says otherwise,
-    unbuffered output.
+    this host only, Fast DDS over UDP only and with DMR's discovery timing (FASTDDS_PROFILE)
+    unless the caller's environment says otherwise, unbuffered output.
 
     Why not Fast DDS's shared-memory transport (its default beside UDP): a process killed while
     it holds a lock of its shared-memory port blocks every writer to it until the port's health
@@ -112,6 +115,7 @@ def ros_environment(domain_id: int | None) -> dict:
         os.environ["ROS_DOMAIN_ID"] = str(domain_id)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # the name Fast DDS 2.14 reads
     return {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 
