@@ -114,8 +114,9 @@ def test_the_bridge_drives_the_firmware(build, spawn, ros, api_mode, tmp_path):
         frozen = time.monotonic()
         assert wait_until(lambda: robot.applied_voltage == (0.0, 0.0), 2.0), robot.applied_voltage
         stopped = next(t for t, *volts in robot.events if t >= frozen and tuple(volts) == (0.0, 0.0))
-        # in MCU time; on the wall clock later by as much as the simulated AVR fell behind it
-        assert 0.4 <= stopped - frozen <= 0.8 + robot.lag, (stopped - frozen, robot.lag)
+        # in MCU time; on the wall clock later by as much as the simulated AVR fell behind it, or
+        # earlier by as much when it was behind at the freeze and caught up (0.34 s once, lag 0.36)
+        assert 0.4 - robot.lag <= stopped - frozen <= 0.8 + robot.lag, (stopped - frozen, robot.lag)
         os.kill(bridge.popen.pid, signal.SIGCONT)
         assert wait_until(lambda: abs(robot.applied_voltage[0] - 2.0) <= PWM_STEP, 5.0), robot.applied_voltage
         # SIGTERM of the bridge leaves the motors at 0 (its zero frames on the way out)
