@@ -21,9 +21,11 @@ the matrix form in the tests.
 
 from __future__ import annotations
 
+import functools
 import math
+import types
 from dataclasses import asdict, dataclass, fields, replace
-from types import SimpleNamespace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -152,7 +154,7 @@ class DMRModel:
         self._I1, self._I2 = p.I1, p.I2
         mA, mB = p.leader_mass, p.follower_mass
         g = p.I2 / p.h2**2
-        self._k = SimpleNamespace(
+        self._k = _Constants(
             h1=p.h1,
             h2=p.h2,
             ih2=1.0 / p.h2,
@@ -380,76 +382,49 @@ class DMRModel:
 
         `drive` is what does not depend on the speed (a V, plus any disturbance): a pair of
         floats, or a pair of arrays for a batch. x is six floats (the plant's hot loop: plain
-        floats, math) or six arrays of N states (the particle filter: numpy); returns the same
-        kind. `damping` is c plus any viscous friction. check=False leaves a state at the
-        jack-knife to produce inf/NaN (the filter weights such particles out) instead of raising.
+        floats, math) or six arrays of N states (the particle filter's reference path: numpy);
+        returns the same kind. `damping` is c plus any viscous friction. check=False leaves a
+        state at the jack-knife to produce inf/NaN (the filter weights such particles out)
+        instead of raising.
         """
         _, _, th2, th1, z1, z2 = x
-        xp = math if isinstance(z1, float) else np
-        phi = th1 - th2
-        c, s = xp.cos(phi), xp.sin(phi)
+        closed = SCALAR if isinstance(z1, float) else ARRAY
         if check:
-            self._check_cos(c, phi)
-        k = self._k
-        v1 = z1 / c
-        wR, wL = (v1 + k.b * z2) * k.ir, (v1 - k.b * z2) * k.ir
-        tR, tL = drive[0] - damping * wR, drive[1] - damping * wL
-        if coulomb:
-            tR = tR - coulomb * xp.tanh(wR / COULOMB_SMOOTHING)
-            tL = tL - coulomb * xp.tanh(wL / COULOMB_SMOOTHING)
-        d1, d2 = self._zdot_closed(phi, z1, z2, tR, tL, xp, check=False)
-        v2 = z1 + k.h1 * s * z2  # follower speed, (3)
-        return v2 * xp.cos(th2), v2 * xp.sin(th2), (z1 * s / c - k.h1 * c * z2) * k.ih2, z2, d1, d2
+            self._check_cos(closed.xp.cos(th1 - th2), th1 - th2)
+        return closed.motor_rates(th2, th1, z1, z2, drive[0], drive[1], damping, coulomb, self._k)
+
+    def integrate(self, x, drive, damping: float, h: float, substeps: int, compiled: bool = True):
+        """`substeps` RK4 steps of h of motor_dynamics (coulomb 0, unchecked) for N states at once:
+        x (6, N), drive (2, N); returns the new (6, N). compiled: numba's kernel (`numba_kernels()`),
+        else numpy over the batch per stage (the reference, equal to rounding: see the tests)."""
+        if compiled:
+            x = np.ascontiguousarray(x, dtype=float)
+            dR, dL = (np.ascontiguousarray(d, dtype=float) for d in np.broadcast_arrays(drive[0], drive[1], x[0])[:2])
+            return numba_kernels().rk4_columns(x, dR, dL, float(damping), 0.0, float(h), int(substeps), self._k)
+
+        def f(s):
+            return np.stack(self.motor_dynamics(s, drive, damping, check=False))
+
+        with np.errstate(all="ignore"):  # a state that diverges becomes non-finite (the caller weights it out)
+            for _ in range(substeps):
+                k1 = f(x)
+                k2 = f(x + 0.5 * h * k1)
+                k3 = f(x + 0.5 * h * k2)
+                k4 = f(x + h * k3)
+                x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
 
     def _zdot_closed(self, phi, z1, z2, tR, tL, xp, check):
         """Closed form of (9) for floats (xp=math) or arrays (xp=numpy)."""
-        m11, m12, m22, vz1, vz2, ic = self._terms(phi, z1, z2, xp, check)
-        k = self._k
-        f1 = (tR + tL) * k.ir * ic - vz1  # B_bar tau - V_bar z
-        f2 = k.b_r * (tR - tL) - vz2
-        idet = 1.0 / (m11 * m22 - m12 * m12)
-        return (m22 * f1 - m12 * f2) * idet, (m11 * f2 - m12 * f1) * idet
-
-    def _terms(self, phi, z1, z2, xp, check):
-        """M_bar (m11, m12, m22), V_bar z and 1/cos(th1 - th2), in the follower frame (th2 = 0).
-
-        There q_dot = [v2, 0, w2, w1] with follower speed v2 and yaw rates w2, w1 = z2. Written
-        to keep the number of array operations small: it is the particle filter's hot path.
-        """
-        c = xp.cos(phi)
-        s = xp.sin(phi)
         if check:
-            self._check_cos(c, phi)
-        k = self._k
-        ic = 1.0 / c
-        t = s * ic
-        hs = k.h1 * s
-        hc = k.h1 * c
-        hsz2 = hs * z2
-        v2 = z1 + hsz2
-        w2 = (z1 * t - hc * z2) * k.ih2
-        phid = z2 - w2
-        w1sq = z2 * z2
-        w2sq = w2 * w2
-        # J_dot z, rows x2, y2, th2 (the th1 row is zero)
-        r1 = hc * phid * z2
-        r2 = w2 * v2
-        r3 = phid * (z1 * ic * ic + hsz2) * k.ih2
-        # n = M J_dot z + V q_dot, rows x2, th2, th1 (the y2 row meets a zero row of J)
-        n1 = k.a11 * r1 - k.mAh2 * w2sq - k.mA * hc * w1sq
-        n3 = k.mAh2 * r2 + k.a33 * r3 - k.mAh2 * hs * w1sq
-        n4 = k.mA * (hc * (r2 + k.h2 * r3) + hs * (k.h2 * w2sq - r1))
-        # V_bar z = J^T n; M_bar from the kinetic energy written in z (T = z^T M_bar z / 2)
-        vz1 = n1 + t * k.ih2 * n3
-        vz2 = hs * n1 - hc * k.ih2 * n3 + n4
-        m11 = k.mB + k.mA * ic * ic + k.g * t * t
-        m12 = hs * k.mB_g
-        m22 = k.mB * hs * hs + k.g * hc * hc + k.I1
-        return m11, m12, m22, vz1, vz2, ic
+            self._check_cos(xp.cos(phi), phi)
+        return (SCALAR if xp is math else ARRAY).zdot_closed(phi, z1, z2, tR, tL, self._k)
 
     def reduced_terms(self, q, z):
         """(M_bar as a 2x2 array, V_bar z) at one state, from the closed form (the controllers' (19))."""
-        m11, m12, m22, vz1, vz2, _ = self._terms(q[3] - q[2], z[0], z[1], math, check=True)
+        phi = q[3] - q[2]
+        self._check_cos(math.cos(phi), phi)
+        m11, m12, m22, vz1, vz2, _ = SCALAR.terms(phi, z[0], z[1], self._k)
         return np.array([[m11, m12], [m12, m22]]), np.array([vz1, vz2])
 
     def torque_for(self, q, f):
@@ -501,3 +476,145 @@ class DMRModel:
                 f"jack-knife (Assumption 1): |th1 - th2| = {abs(angle):.4f} rad is at pi/2 "
                 f"(|cos| < {JACKKNIFE_COS_MIN}) for {where.size} of {np.size(c)} states; M_bar is singular"
             )
+
+
+# ----------------------------------------------------------------- the closed form, written once
+# (9) and (6) in closed form over `xp`, a module with cos / sin / tanh, bound by _bind to math
+# (floats: the plant's hot loop), to numpy (arrays: the particle filter's reference path) and,
+# compiled by numba, to math again (the filter's kernel, `numba_kernels()`). No checks in here: the
+# callers check the jack-knife (a compiled kernel cannot raise ours).
+
+
+class _Constants(NamedTuple):
+    """Constants of the closed form, computed once per DMRModel (a NamedTuple: numba takes it)."""
+
+    h1: float
+    h2: float
+    ih2: float
+    ir: float
+    b: float
+    b_r: float
+    mA: float
+    mB: float
+    g: float
+    mB_g: float
+    a11: float
+    a33: float
+    mAh2: float
+    I1: float
+
+
+def _terms(phi, z1, z2, k):
+    """M_bar (m11, m12, m22), V_bar z and 1/cos(th1 - th2), in the follower frame (th2 = 0).
+
+    There q_dot = [v2, 0, w2, w1] with follower speed v2 and yaw rates w2, w1 = z2. Written
+    to keep the number of array operations small: it is the particle filter's hot path.
+    """
+    c = xp.cos(phi)  # noqa: F821 (bound by _bind)
+    s = xp.sin(phi)  # noqa: F821
+    ic = 1.0 / c
+    t = s * ic
+    hs = k.h1 * s
+    hc = k.h1 * c
+    hsz2 = hs * z2
+    v2 = z1 + hsz2
+    w2 = (z1 * t - hc * z2) * k.ih2
+    phid = z2 - w2
+    w1sq = z2 * z2
+    w2sq = w2 * w2
+    # J_dot z, rows x2, y2, th2 (the th1 row is zero)
+    r1 = hc * phid * z2
+    r2 = w2 * v2
+    r3 = phid * (z1 * ic * ic + hsz2) * k.ih2
+    # n = M J_dot z + V q_dot, rows x2, th2, th1 (the y2 row meets a zero row of J)
+    n1 = k.a11 * r1 - k.mAh2 * w2sq - k.mA * hc * w1sq
+    n3 = k.mAh2 * r2 + k.a33 * r3 - k.mAh2 * hs * w1sq
+    n4 = k.mA * (hc * (r2 + k.h2 * r3) + hs * (k.h2 * w2sq - r1))
+    # V_bar z = J^T n; M_bar from the kinetic energy written in z (T = z^T M_bar z / 2)
+    vz1 = n1 + t * k.ih2 * n3
+    vz2 = hs * n1 - hc * k.ih2 * n3 + n4
+    m11 = k.mB + k.mA * ic * ic + k.g * t * t
+    m12 = hs * k.mB_g
+    m22 = k.mB * hs * hs + k.g * hc * hc + k.I1
+    return m11, m12, m22, vz1, vz2, ic
+
+
+def _zdot_closed(phi, z1, z2, tR, tL, k):
+    """z_dot of (9) from the wheel torques."""
+    m11, m12, m22, vz1, vz2, ic = _terms(phi, z1, z2, k)
+    f1 = (tR + tL) * k.ir * ic - vz1  # B_bar tau - V_bar z
+    f2 = k.b_r * (tR - tL) - vz2
+    idet = 1.0 / (m11 * m22 - m12 * m12)
+    return (m22 * f1 - m12 * f2) * idet, (m11 * f2 - m12 * f1) * idet
+
+
+def _motor_rates(th2, th1, z1, z2, dR, dL, damping, coulomb, k):
+    """DMRModel.motor_dynamics without its check: (x2_dot, y2_dot, th2_dot, th1_dot, z1_dot, z2_dot)."""
+    phi = th1 - th2
+    c, s = xp.cos(phi), xp.sin(phi)  # noqa: F821
+    v1 = z1 / c
+    wR, wL = (v1 + k.b * z2) * k.ir, (v1 - k.b * z2) * k.ir
+    tR, tL = dR - damping * wR, dL - damping * wL
+    if coulomb != 0.0:
+        tR = tR - coulomb * xp.tanh(wR / COULOMB_SMOOTHING)  # noqa: F821
+        tL = tL - coulomb * xp.tanh(wL / COULOMB_SMOOTHING)  # noqa: F821
+    d1, d2 = _zdot_closed(phi, z1, z2, tR, tL, k)
+    v2 = z1 + k.h1 * s * z2  # follower speed, (3)
+    return v2 * xp.cos(th2), v2 * xp.sin(th2), (z1 * s / c - k.h1 * c * z2) * k.ih2, z2, d1, d2  # noqa: F821
+
+
+def _rk4_columns(x, dR, dL, damping, coulomb, h, substeps, k):
+    """`substeps` RK4 steps of h of _motor_rates for each column of x (6, N), each with its own
+    drive (dR[i], dL[i]): DMRModel.integrate's kernel, meant compiled (a loop per state)."""
+    out = x.copy()
+    for i in range(x.shape[1]):
+        x0, x1, x2, x3, x4, x5 = out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i]
+        for _ in range(substeps):
+            a0, a1, a2, a3, a4, a5 = _motor_rates(x2, x3, x4, x5, dR[i], dL[i], damping, coulomb, k)
+            b0, b1, b2, b3, b4, b5 = _motor_rates(
+                x2 + 0.5 * h * a2, x3 + 0.5 * h * a3, x4 + 0.5 * h * a4, x5 + 0.5 * h * a5, dR[i], dL[i], damping, coulomb, k
+            )
+            c0, c1, c2, c3, c4, c5 = _motor_rates(
+                x2 + 0.5 * h * b2, x3 + 0.5 * h * b3, x4 + 0.5 * h * b4, x5 + 0.5 * h * b5, dR[i], dL[i], damping, coulomb, k
+            )
+            d0, d1, d2, d3, d4, d5 = _motor_rates(x2 + h * c2, x3 + h * c3, x4 + h * c4, x5 + h * c5, dR[i], dL[i], damping, coulomb, k)
+            x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+            x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+            x2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+            x3 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+            x4 += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+            x5 += h / 6.0 * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i] = x0, x1, x2, x3, x4, x5
+    return out
+
+
+def _bind(xp, jit=None) -> types.SimpleNamespace:
+    """The closed form's functions with `xp` bound (and each compiled by `jit`, if given)."""
+    scope = {**globals(), "xp": xp}
+    bound = types.SimpleNamespace(xp=xp)
+    for name in ("_terms", "_zdot_closed", "_motor_rates", "_rk4_columns"):
+        fn = types.FunctionType(globals()[name].__code__, scope, name)
+        scope[name] = jit(fn) if jit else fn  # later functions call the bound earlier ones
+        setattr(bound, name[1:], scope[name])
+    return bound
+
+
+SCALAR, ARRAY = _bind(math), _bind(np)
+
+
+@functools.cache
+def numba_kernels() -> types.SimpleNamespace:
+    """The closed form compiled by numba, float64 without fast-math (equal to the numpy path to
+    rounding); error_model numpy: a division by zero gives inf, as in numpy, not an exception.
+    cache=True keeps the machine code beside this file: `./dmr` compiles it at install (`warm`)."""
+    import numba
+
+    return _bind(math, numba.njit(cache=True, error_model="numpy"))
+
+
+def warm():
+    """Compile (or load from numba's cache) the kernel for the types the filter calls it with."""
+    model = DMRModel()
+    x = np.zeros((6, 2))
+    x[4] = 0.1
+    model.integrate(x, np.ones((2, 2)), 0.01, 0.01, 1)

@@ -72,6 +72,31 @@ def test_batch_equals_scalar():
         )
 
 
+def test_numbas_kernel_integrates_as_the_numpy_reference_does():
+    """DMRModel.integrate compiled (numba) and not (numpy per RK4 stage): the same arithmetic in
+    the same order, so equal to rounding; a non-finite state stays so in both (the filter weights
+    it out), a state at the jack-knife ends the same in both."""
+    rng = np.random.default_rng(3)
+    n = 300
+    th2 = rng.uniform(-np.pi, np.pi, n)
+    x = np.stack([rng.normal(size=n), rng.normal(size=n), th2, th2 + rng.uniform(-1.3, 1.3, n), *rng.normal(scale=0.4, size=(2, n))])
+    x[3, 0] = x[2, 0] + np.pi / 2  # cos(th1 - th2) = 6e-17: at the jack-knife
+    x[4, 1] = np.nan
+    drive = rng.normal(scale=0.05, size=(2, n))
+    for params in PARAM_SETS:
+        m = DMRModel(params)
+        for h, substeps in ((0.1, 1), (0.02, 5)):
+            reference = m.integrate(x, drive, params.motor_damping, h, substeps, compiled=False)
+            kernel = m.integrate(x, drive, params.motor_damping, h, substeps, compiled=True)
+            np.testing.assert_allclose(kernel, reference, rtol=1e-12, atol=1e-12)  # NaN where NaN
+            assert np.all(np.isnan(kernel[:, 1]))
+            assert np.isfinite(kernel[:, 2:]).all(axis=0).mean() > 0.9 and not np.array_equal(kernel[:, 2:], x[:, 2:])
+    # one drive for every state broadcasts, as in the numpy path
+    np.testing.assert_allclose(
+        m.integrate(x[:, 2:], (0.02, -0.01), 0.01, 0.05, 2), m.integrate(x[:, 2:], (0.02, -0.01), 0.01, 0.05, 2, compiled=False), rtol=1e-12
+    )
+
+
 def wheel_power(params, model, q, z, tau):
     v1, w1 = model.leader_velocity(q, z)
     return (tau[0] * (v1 + params.b * w1) + tau[1] * (v1 - params.b * w1)) / params.r

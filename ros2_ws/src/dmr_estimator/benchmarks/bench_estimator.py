@@ -4,9 +4,10 @@ covariance (coverage of the 95 % ellipse, NEES) per trial and plant: `./dmr benc
 is worth in the closed loop, against ideal and raw measured velocities: `./dmr bench estimator
 --closed-loop [SEEDS]`.
 
-Prints the time per filter step at 200, 1,000 and 10,000 particles, and the ratio against the
-baseline kept here: Algorithm 1 written directly, one particle at a time (scalar model, RK4 per
-particle, weights, systematic resampling), run in the same process on the same inputs.
+Prints the time per filter step at 200, 1,000 and 10,000 particles, with numba's propagation
+kernel (the default) and with the numpy reference, and the ratio against the baseline kept
+here: Algorithm 1 written directly, one particle at a time (scalar model, RK4 per particle,
+weights, systematic resampling), run in the same process on the same inputs.
 """
 
 import math
@@ -54,7 +55,7 @@ def loop_step(model, p, particles, pose, voltage, measured, dt, rng, cfg):
     return [new[i] for i in idx], estimate
 
 
-def inputs(steps=12):
+def inputs(steps=22):
     plant = Plant(z0=(0.15, 0.1))
     rng = np.random.default_rng(0)
     out = []
@@ -81,13 +82,19 @@ def main(argv=None):
     data = inputs()
     results = {}
     for n in (200, 1000, 10_000):
-        pf = ParticleFilter(DMRParams(), PFConfig(particles=n), seed=0)
-        pf.update(*data[0][:2], (0.0, 0.0), data[0][3])
-        start = time.perf_counter()
-        for t, pose, volts, meas in data[1:]:
-            pf.update(t, pose, volts, meas)
-        results[n] = (time.perf_counter() - start) / (len(data) - 1)
-        print(f"particle filter, {n:>6} particles: {results[n] * 1e3:8.2f} ms/step")
+        for compiled in (False, True):  # the numpy reference first, then numba's kernel
+            pf = ParticleFilter(DMRParams(), PFConfig(particles=n, compiled=compiled), seed=0)
+            pf.update(*data[0][:2], (0.0, 0.0), data[0][3])
+            pf.update(*data[1][:3], data[1][3])  # the first propagation loads (or compiles) the kernel
+            start = time.perf_counter()
+            for t, pose, volts, meas in data[2:]:
+                pf.update(t, pose, volts, meas)
+            results[n, compiled] = (time.perf_counter() - start) / (len(data) - 2)
+        ratio = results[n, False] / results[n, True]
+        print(
+            f"particle filter, {n:>6} particles: {results[n, True] * 1e3:8.2f} ms/step "
+            f"(numpy reference {results[n, False] * 1e3:.2f} ms, {ratio:.1f}x)"
+        )
     model, p, cfg = DMRModel(), DMRParams(), PFConfig(particles=1000)
     rng = np.random.default_rng(0)
     particles = [(0.15 + 0.2 * rng.normal(), 0.1 + 0.6 * rng.normal()) for _ in range(1000)]
@@ -97,7 +104,7 @@ def main(argv=None):
         particles, _ = loop_step(model, p, particles, pose, volts, meas, 0.1, rng, cfg)
     loop = (time.perf_counter() - start) / steps
     print(f"baseline loop over particles, 1000: {loop * 1e3:8.2f} ms/step")
-    print(f"speed-up at 1000 particles: {loop / results[1000]:.0f}x")
+    print(f"speed-up at 1000 particles: {loop / results[1000, True]:.0f}x (numpy reference {loop / results[1000, False]:.0f}x)")
     return 0
 
 

@@ -23,6 +23,7 @@ late, threw that pose away as going back in time on a loaded machine: tried, and
 from __future__ import annotations
 
 import math
+import threading
 
 from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds, twist_covariance
 from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
@@ -39,7 +40,7 @@ from dmr_common.topics import (
 )
 from geometry_msgs.msg import PoseArray, TwistWithCovarianceStamped
 
-from dmr_dynamics.model import DMRParams
+from dmr_dynamics.model import DMRParams, warm
 
 from .particle_filter import ParticleFilter, PFConfig
 
@@ -61,6 +62,8 @@ class EstimatorNode(DMRNode):
         cfg = self.cfg
         params = self.declare_section("model", DMRParams)
         self.filter = ParticleFilter(params, self.declare_section("pf", PFConfig), seed=cfg["seed"])
+        if self.filter.config.compiled:  # numba's import and kernel load (~1.5 s here) beside discovery, not in the first step
+            threading.Thread(target=warm, name="numba warm-up", daemon=True).start()
         same = ("follower", "twist") if cfg["use_twist"] else ("follower",)
         stale = cfg["stale_timeout"]
         # the voltage applied since the previous step: in real time the latest, whatever its age

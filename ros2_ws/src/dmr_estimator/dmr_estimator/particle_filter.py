@@ -11,6 +11,9 @@ One step (`update`), for I particles at once (numpy, no loop over particles):
    well; only the velocities are really uncertain) and its own velocity, and is propagated through (6) and (9)
    over the sample period with the applied wheel voltages, each particle with its own back-EMF
    (tau = a V - c omega_wheel + b_i), by RK4 in `substeps`, plus process noise on (v1, w1).
+   The RK4 is DMRModel.integrate: numba's kernel (`compiled`, the default: 1.5-1.8x the whole
+   step, `./dmr bench estimator`) or numpy over the particles per stage (the reference; the
+   tests hold the two equal).
    b_i is a wheel-torque bias that each particle carries and the filter infers along with the
    velocities (a random walk): friction, a deadband or motor constants off their nominal values
    would otherwise pull every particle to the model's wrong steady speed, faster than any
@@ -112,6 +115,7 @@ class PFConfig:
     reacquire_frames: int = 3  # consecutive rejected poses that agree with each other: a new track there
     converged_std_v: float = 0.05  # m/s: after a loss, tracking resumes once the std of v1 is below this
     converge_first: bool = False  # the first track waits for that too (a respawned estimator: the robots are moving)
+    compiled: bool = True  # propagate with numba's kernel (DMRModel.integrate); False: the numpy reference
 
     def __post_init__(self):
         if not (isinstance(self.particles, int) and self.particles >= 2):
@@ -147,6 +151,9 @@ class PFConfig:
             raise ValueError(f"estimator.reacquire_frames must be an integer >= 2, got {self.reacquire_frames!r}")
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise ValueError(f"estimator.substeps must be an integer >= 1, got {self.substeps!r}")
+        for name in ("pose_likelihood", "innovation_gate", "converge_first", "compiled"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"estimator.{name} must be true or false, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -322,18 +329,9 @@ class ParticleFilter:
         # The hitch angle relaxes with time constant h2 / v1: RK4 needs sub-steps well below it.
         v_max = float(np.max(np.abs(self.z[:, 0]))) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
         substeps = max(cfg.substeps, math.ceil(dt * v_max / p.h2))  # h v / h2 <= 1: accurate, well inside RK4 stability
-        h = dt / substeps
-
-        def f(x):  # bad particles are weighted out: no jack-knife check
-            return np.stack(m.motor_dynamics(x, drive, p.motor_damping, check=False))
-
-        with np.errstate(all="ignore"):  # a particle that diverges becomes non-finite and loses its weight
-            for _ in range(substeps):
-                k1 = f(state)
-                k2 = f(state + 0.5 * h * k1)
-                k3 = f(state + 0.5 * h * k2)
-                k4 = f(state + h * k3)
-                state = state + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        # unchecked: a particle that diverges or reaches the jack-knife becomes non-finite and loses its weight
+        state = m.integrate(state, drive, p.motor_damping, dt / substeps, substeps, compiled=cfg.compiled)
+        with np.errstate(all="ignore"):
             x1, y1, th1 = m.leader_pose(state[:4])
         return np.column_stack([x1, y1, th1, state[2]]), state[4:].T.copy()
 

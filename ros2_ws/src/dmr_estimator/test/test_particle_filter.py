@@ -99,6 +99,18 @@ def test_same_seed_same_estimates_bit_for_bit():
     assert [(e.v, e.w) for e, _, _ in drive(pf, plant, 30, rng)] != [r[:2] for r in runs[0]]
 
 
+def test_numbas_kernel_gives_the_numpy_references_estimates():
+    """The filter with its compiled propagation (the default) and with the numpy reference: the
+    same estimates, step by step, on the levers' configuration too."""
+    for extra in ({}, MODEL_MISMATCH_LEVERS):
+        runs = []
+        for compiled in (True, False):
+            plant, rng = Plant(z0=(0.15, 0.1)), np.random.default_rng(2)
+            pf = ParticleFilter(config=PFConfig(compiled=compiled, **extra), seed=7)
+            runs.append(np.array([(e.v, e.w, *e.covariance.ravel()) for e, _, _ in drive(pf, plant, 40, rng)]))
+        np.testing.assert_allclose(runs[0], runs[1], rtol=1e-9, atol=1e-12)
+
+
 def test_bad_inputs_never_give_nan():
     plant = Plant(z0=(0.15, 0.05))
     pf = ParticleFilter(seed=2)
