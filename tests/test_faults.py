@@ -154,16 +154,16 @@ def test_a_killed_controller_in_lockstep_stops_the_robot_and_comes_back(faulty_r
     """The dead controller's period runs at 0 V after dmr_sim's frame_timeout (10 s wall), once:
     the bridge records that period's 0 V (it saw /clock move on without a frame of its own), so
     the estimator, which steps on the previous period's voltage, is not left waiting for it. The
-    kill lands some periods after its time: the launcher sends it on the /clock it hears, while
-    the graph runs on (about 100 periods per wall second; 3 periods late in a clean-clone run
-    under the other worker's load)."""
+    kill lands on its own period on every run: dmr_sim holds that period until the launcher has
+    killed (before, the graph ran on meanwhile and the kill landed 1-3 periods late)."""
     result, bag = faulty_run
     assert 1 <= result.stdout.count("no command frame for t =") <= 2, result.stdout[-3000:]
     assert "node controller respawned" in result.stdout
     s = series(bag)
     u = np.abs(s["u_r"]) + np.abs(s["u_l"])
     assert u[window(s, CONTROLLER_KILLED - 1.0, CONTROLLER_KILLED)].min() > 0  # driving up to the kill
-    assert (u[window(s, CONTROLLER_KILLED, CONTROLLER_KILLED + 1.0)] == 0.0).sum() in (1, 2)
+    assert u[window(s, CONTROLLER_KILLED, CONTROLLER_KILLED + 0.1)].tolist() == [0.0]  # the kill's own period
+    assert (u[window(s, CONTROLLER_KILLED, CONTROLLER_KILLED + 1.0)] == 0.0).sum() in (1, 2)  # the respawn may miss one
     assert np.all(u[window(s, FAULTY_END - 2.0, FAULTY_END)] > 0)  # controlling again
     error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])
     assert error[window(s, FAULTY_END - 1.0, FAULTY_END)].max() < 0.05

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dmr_common.topics import TOPICS, TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
+from dmr_common.topics import REFERENCE, TOPICS, TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
 from graph_run import DOMAIN, descendant, launch, launch_cmd
 
 from dmr_bringup.analysis import bag_metrics, load
@@ -74,13 +74,17 @@ def test_fast_mode_is_deterministic_in_one_process_or_many(fast_runs):
         assert len(a) > 150 and a == b, topic.name
 
 
-def test_lockstep_has_one_voltage_per_period(fast_runs):
+def test_lockstep_has_one_voltage_and_one_reference_per_period(fast_runs):
     """The estimator steps on the voltage stamped with each period: one each (the bridge's opening
     frame, published with the clock before /clock, read as a second period 0 and made a replay of
-    the estimates differ from the first step on, when a reader had matched that early)."""
+    the estimates differ from the first step on, when a reader had matched that early). Likewise
+    the planner's reference: it answered dmr_sim's /clock(0) at start-up and again at period 0,
+    once discovery was fast enough to match before it (a faulty run's bag then had two)."""
     for _, bag in fast_runs:
-        stamps = [round(t, 3) for t, _ in load(bag)[WHEEL_VOLTAGE.name]]
-        assert len(stamps) > 150 and len(stamps) == len(set(stamps)), sorted(t for t in set(stamps) if stamps.count(t) > 1)
+        msgs = load(bag)
+        for topic in (WHEEL_VOLTAGE.name, REFERENCE.name):
+            stamps = [round(t, 3) for t, _ in msgs[topic]]
+            assert len(stamps) > 150 and len(stamps) == len(set(stamps)), (topic, sorted(t for t in set(stamps) if stamps.count(t) > 1))
 
 
 def test_bag_opens_with_independent_readers(fast_runs):

@@ -17,9 +17,9 @@ fast as the graph goes; every node uses stamps, not arrival order, so runs repea
 --respawn NODE,...: those nodes are started again `--respawn-delay` s after they die (a
 respawned recorder writes a new file beside the first, `BAG.respawnN.mcap`); a death of any other
 node ends the run. The scenario's `kill` faults are the launcher's: it SIGKILLs the named node
-at that time of the run (in lockstep when it hears that /clock: some periods late, as the
-graph runs on meanwhile). Every death, kill and respawn goes on /diagnostics as
-`launcher: supervisor`, so the bag holds it.
+at that time of the run; in lockstep on that period exactly: dmr_sim holds the period after its
+/clock, before its truth, until the launcher has killed and publishes /dmr/start again. Every
+death, kill and respawn goes on /diagnostics as `launcher: supervisor`, so the bag holds it.
 """
 
 from __future__ import annotations
@@ -170,9 +170,12 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         while not interrupted.is_set():
             rclpy.spin_once(node, timeout_sec=0.05)
             elapsed = sim_now[0] if fast else time.monotonic() - t_start
-            for kill in [k for k in kills if elapsed >= k.at]:
+            due = [k for k in kills if elapsed >= k.at]
+            for kill in due:
                 kills.remove(kill)
-                supervisor.kill(kill.node)
+                supervisor.kill(kill.node, wait=2.0 if fast else 0.0)
+            if due and fast:
+                start_pub.publish(Empty())  # dmr_sim holds the kill's period until it hears this again
             try:
                 supervisor.check_alive()
                 tell()

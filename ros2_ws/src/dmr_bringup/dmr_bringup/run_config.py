@@ -18,7 +18,7 @@ from dmr_dynamics.plant import PLANT_FAULTS
 from dmr_xbee_bridge.robot_emulator import LINK_FAULTS
 
 from .graph import nodes_for
-from .scenario import Scenario, run_setup
+from .scenario import PROCESS_FAULTS, Scenario, run_setup
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,8 @@ def node_parameters(
             "initial_pose": list(setup.initial_pose),
             "firmware_elf": str(firmware[0]) if firmware else "",
             "firmware_harness": str(firmware[1]) if firmware else "",
-            "faults": faults_to_json(scenario.faults, {**PLANT_FAULTS, **LINK_FAULTS}),
+            # in lockstep the kills too: dmr_sim holds each one's period for the launcher (sim_node)
+            "faults": faults_to_json(scenario.faults, {**PLANT_FAULTS, **LINK_FAULTS, **(PROCESS_FAULTS if lockstep else {})}),
             "seed": scenario.seed,
             **_model(setup.true),
             **_section("plant", setup.effects.to_dict()),

@@ -22,7 +22,10 @@ the plant's (wheel_slip, stall, battery_sag, push) and the link's, which the emu
 what it receives (packet_loss, corruption, link_latency) on this node's clock, its watchdog
 too; `unplug` closes the pty for its duration (the link path disappears) and makes a new one
 at the same path, as a USB adapter pulled and plugged back in. In lockstep a lost, spoiled or
-delayed frame still answers its period (the robot keeps what it applied), so the run goes on.
+delayed frame still answers its period (the robot keeps what it applied), so the run goes on;
+and a `kill` (the launcher's) holds its period after /clock, before the truth, until the
+launcher publishes /dmr/start again (it kills on that /clock first): so the node dies before that
+period on every run, not some periods later as the graph ran on.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ from dmr_xbee_bridge import protocol as P
 from dmr_xbee_bridge.robot_emulator import LINK_FAULTS, PtyPort, RobotEmulator, SerialPort, Unplug
 
 from .firmware_robot import AVR_LAG_LIMIT, AVR_LAGGING, FirmwareRobot
+from .scenario import PROCESS_FAULTS, Kill
 
 
 class DMRSim(DMRNode):
@@ -72,7 +76,12 @@ class DMRSim(DMRNode):
         Param("firmware_elf", "", "the leader firmware's ELF to run in simavr instead of the emulator (real time only)"),
         Param("firmware_harness", "", "the simavr harness that runs firmware_elf (firmware/sim)"),
         Param("watchdog", P.FIRMWARE_WATCHDOG, "firmware watchdog: seconds without a valid frame before the motors stop", positive, "> 0"),
-        Param("faults", "[]", f"JSON list of robot and link faults ({', '.join([*PLANT_FAULTS, *LINK_FAULTS])}), times from /dmr/start"),
+        Param(
+            "faults",
+            "[]",
+            f"JSON list of robot and link faults ({', '.join([*PLANT_FAULTS, *LINK_FAULTS])}) and, in lockstep, the kills whose periods "
+            "it holds for the launcher; times from /dmr/start",
+        ),
         Param("seed", 0, "random seed of the link faults", non_negative, ">= 0"),
     ]
 
@@ -83,9 +92,14 @@ class DMRSim(DMRNode):
         effects = self.declare_section("plant", PlantEffects)
         q0 = DMRModel(params).q_from_leader_pose(*cfg["initial_pose"])
         try:
-            faults = faults_from_json(cfg["faults"], {**PLANT_FAULTS, **LINK_FAULTS})
+            faults = faults_from_json(cfg["faults"], {**PLANT_FAULTS, **LINK_FAULTS, **PROCESS_FAULTS})
         except ValueError as exc:
             raise ParameterError(f"parameter 'faults': {exc}") from exc
+        kills = [f for f in faults if isinstance(f, Kill)]
+        if kills and not cfg["lockstep"]:
+            raise ParameterError("parameter 'faults': a kill is the launcher's; dmr_sim holds its period only in lockstep")
+        self.holds = sorted({f.at for f in kills})  # run times whose periods wait for the launcher's kill
+        faults = [f for f in faults if not isinstance(f, Kill)]
         self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"], faults=[f for f in faults if f.TYPE in PLANT_FAULTS])
         self._start = None  # plant time at /dmr/start: fault times count from it
         self.unplugs = [f for f in faults if isinstance(f, Unplug)]
@@ -118,7 +132,7 @@ class DMRSim(DMRNode):
 
         self.pub_leader = self.publisher(TRUTH_LEADER)
         self.pub_follower = self.publisher(TRUTH_FOLLOWER)
-        self._started, self._stopping = threading.Event(), threading.Event()
+        self._started, self._stopping, self._resumed = threading.Event(), threading.Event(), threading.Event()
         self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
             self.clock_pub = self.publisher(CLOCK)
@@ -141,9 +155,11 @@ class DMRSim(DMRNode):
             self._spoiled += 1  # a frame reached the robot, spoiled or late: it answers its period
 
     def _on_start(self, _msg):
-        if not self._started.is_set():
-            self.get_logger().info("start")
-            self._start = self.plant.t
+        if self._started.is_set():
+            self._resumed.set()  # the launcher again: a held period goes on
+            return
+        self.get_logger().info("start")
+        self._start = self.plant.t
         self._started.set()
 
     def _serial_loop(self):
@@ -214,7 +230,10 @@ class DMRSim(DMRNode):
         def answered():
             return answer in self._sequences or self._spoiled > spoiled_before or self.unplugged
 
+        self._resumed.clear()
         self._publish_clock(t)
+        if self.holds and self.fault_time() >= self.holds[0] - 1e-9:
+            self._hold(t)
         self._publish_truth(t)
         deadline = time.monotonic() + self.cfg["frame_timeout"]
         while not answered() and not self._stopping.is_set():
@@ -229,6 +248,14 @@ class DMRSim(DMRNode):
         voltage = self.emulator.applied_voltage if answered() else (0.0, 0.0)
         self._advance(self.period, voltage)
         self.tick += 1
+
+    def _hold(self, t):
+        """A kill's period: its /clock is out, its truth not yet, until the launcher (which kills on
+        that /clock) publishes /dmr/start again; at most frame_timeout, the one wall-clock rule."""
+        while self.holds and self.fault_time() >= self.holds[0] - 1e-9:
+            self.holds.pop(0)
+        if not self._resumed.wait(self.cfg["frame_timeout"]):
+            self.get_logger().error(f"t = {t:.2f} s: held for a kill, no word from the launcher within frame_timeout: going on")
 
     # ------------------------------------------------------------------ output
     def _publish_truth(self, t=None):

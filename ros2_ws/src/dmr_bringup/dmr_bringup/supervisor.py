@@ -157,11 +157,17 @@ class Supervisor:
         """The graph's nodes running (or started) under this supervisor."""
         return list(self.process_of)
 
-    def kill(self, name: str):
-        """SIGKILL a node (a fault: the process dies with no chance to clean up)."""
+    def kill(self, name: str, wait: float = 0.0):
+        """SIGKILL a node (a fault: the process dies with no chance to clean up); with `wait`, up to
+        that many seconds until it is gone."""
         child = self.children[name]
         if child.alive():
             child.popen.kill()
+            if wait:
+                try:
+                    child.popen.wait(timeout=wait)
+                except subprocess.TimeoutExpired:
+                    pass  # check_alive reports it as it is
             self.on_event("warn", f"fault: node {name} killed (SIGKILL)")
 
     def check_alive(self, during: str = ""):

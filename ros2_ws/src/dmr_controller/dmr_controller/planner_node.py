@@ -49,6 +49,7 @@ class TrajectoryPlanner(DMRNode):
         # lockstep: simulated time is the plan's time (dmr_sim ticks only after /dmr/start), so every
         # tick from 0 on gets its reference whatever order /dmr/start and /clock arrive in
         self.t0 = 0.0 if cfg["lockstep"] else None
+        self._last_tick = None  # the latest /clock answered (not `_clock`: rclpy's Node has one)
         self.published = 0
         self.plan_pub = self.publisher(TRAJECTORY)
         self.ref_pub = self.publisher(REFERENCE)
@@ -88,7 +89,10 @@ class TrajectoryPlanner(DMRNode):
         self._publish(self.now())
 
     def _on_clock(self, msg: Clock):
-        self._publish(stamp_seconds(msg.clock))
+        now = stamp_seconds(msg.clock)
+        if now != self._last_tick:  # one reference per tick: dmr_sim's /clock(0) at its start and its period 0 are one
+            self._last_tick = now
+            self._publish(now)
 
     def diagnostics(self):
         started = self.t0 is not None

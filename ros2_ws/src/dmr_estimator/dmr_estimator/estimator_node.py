@@ -23,7 +23,6 @@ late, threw that pose away as going back in time on a loaded machine: tried, and
 from __future__ import annotations
 
 import math
-import threading
 
 from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds, twist_covariance
 from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
@@ -62,8 +61,11 @@ class EstimatorNode(DMRNode):
         cfg = self.cfg
         params = self.declare_section("model", DMRParams)
         self.filter = ParticleFilter(params, self.declare_section("pf", PFConfig), seed=cfg["seed"])
-        if self.filter.config.compiled:  # numba's import and kernel load (~1.5 s here) beside discovery, not in the first step
-            threading.Thread(target=warm, name="numba warm-up", daemon=True).start()
+        if self.filter.config.compiled:
+            # numba's import and the kernel's load from its cache (~1.5 s here), while Fast DDS
+            # discovers the participant, before the subscriptions exist and the node reports
+            # ready: never in a step (loaded in the first one, a replay at 4x lost 16 periods)
+            warm()
         same = ("follower", "twist") if cfg["use_twist"] else ("follower",)
         stale = cfg["stale_timeout"]
         # the voltage applied since the previous step: in real time the latest, whatever its age
