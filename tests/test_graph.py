@@ -13,7 +13,7 @@ import pytest
 from dmr_common.topics import REFERENCE, TOPICS, TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
 from graph_run import DOMAIN, descendant, launch, launch_cmd
 
-from dmr_bringup.analysis import bag_metrics, load
+from dmr_bringup.analysis import bag_metrics, load, series
 from dmr_bringup.bag import read_messages
 from dmr_bringup.closed_loop import simulate
 from dmr_bringup.graph import outputs
@@ -135,6 +135,18 @@ def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
     times = times[times > times[-1] - 4.0]  # the last 4 s
     rate = (len(times) - 1) / (times[-1] - times[0])
     assert 9.0 <= rate <= 11.0, rate
+
+
+def test_a_composed_real_time_run_starts_on_the_wall_clock_of_its_start(tmp_path):
+    """Every node in one process, whose executor spins only after every constructor (the
+    estimator's loads numba's kernel, ~1.5 s): with the plant's clock anchored at dmr_sim's
+    construction, 12 of 15 such runs of trial 1 folded the robots in their first second (exit 3);
+    it counts from /dmr/start now."""
+    cmd = launch_cmd(tmp_path, 7, "trial1_sinusoid", "--duration", "8", "--compose", view=True)  # the viewer's start too
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0 and "[composed] " in result.stdout, result.stdout[-3000:] + result.stderr[-3000:]
+    s = series(sorted(tmp_path.glob("*.mcap"))[0])
+    assert np.abs(s["w1"]).max() < 2.0, np.abs(s["w1"]).max()  # no spin at the start (the folds reached 3.5-5 rad/s)
 
 
 def test_killing_the_estimator_stops_the_robot_and_fails_the_launch(tmp_path):

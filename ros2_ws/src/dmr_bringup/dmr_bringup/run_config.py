@@ -102,11 +102,6 @@ def node_parameters(
             "follower_pose_topic": follower_topic,
             **_model(nominal),
             **_section("pf", setup.pf.__dict__),
-            # numba's kernel only where the scenario asks for it: with it, 8 of 11 composed
-            # real-time runs (`--compose`) here folded the robots in their first second, 0 of 9
-            # without; cause not found (the kernel gives the numpy path's estimates, the plant is
-            # bit for bit the same with numba loaded). The library (simulate, sweeps) uses it.
-            "pf.compiled": bool(scenario.estimator_params.get("compiled", False)),
         },
         "trajectory_planner": {
             "trajectory": yaml.safe_dump(scenario.trajectory, default_flow_style=True).strip(),

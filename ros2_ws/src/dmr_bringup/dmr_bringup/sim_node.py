@@ -160,6 +160,11 @@ class DMRSim(DMRNode):
             return
         self.get_logger().info("start")
         self._start = self.plant.t
+        if not self.cfg["lockstep"]:
+            # the run's physics in step with the wall clock from here: anchored at construction, a
+            # process whose executor spun late (composed, with 1.5 s in a constructor) had the plant
+            # catching up when the first command came, and the robots folded (12 of 15 runs)
+            self._wall_start = time.monotonic() - self.plant.t
         self._started.set()
 
     def _serial_loop(self):

@@ -1,4 +1,4 @@
-"""What the launch gives every DMR process: Fast DDS reads the shipped profile; the estimator's kernel as the scenario asks."""
+"""The environment the supervisor gives every DMR process: Fast DDS reads the shipped profile."""
 
 import subprocess
 import sys
@@ -29,15 +29,3 @@ def test_the_callers_own_profile_wins(monkeypatch, tmp_path):
     assert ros_environment(None)["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(tmp_path / "lab.xml")
     monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE")
     assert ros_environment(None)["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(FASTDDS_PROFILE)
-
-
-def test_a_launched_estimator_uses_numbas_kernel_only_when_its_scenario_asks():
-    from dmr_bringup.run_config import node_parameters
-    from dmr_bringup.scenario import load_scenario
-    from dmr_estimator.particle_filter import PFConfig
-
-    scenario = load_scenario("trial1_sinusoid")
-    assert PFConfig().compiled  # the library's default is the kernel; the graph's is not (run_config)
-    for asked, expected in (({}, False), ({"compiled": True}, True), ({"compiled": False}, False)):
-        params = node_parameters(scenario.with_(estimator_params=asked), fast=False, port="/tmp/unused", bag=None)
-        assert params["estimator"]["pf.compiled"] is expected, asked

@@ -12,8 +12,8 @@ One step (`update`), for I particles at once (numpy, no loop over particles):
    over the sample period with the applied wheel voltages, each particle with its own back-EMF
    (tau = a V - c omega_wheel + b_i), by RK4 in `substeps`, plus process noise on (v1, w1).
    The RK4 is DMRModel.integrate: numba's kernel (`compiled`, the default: 1.5-1.8x the whole
-   step, `./dmr bench estimator`; a launched graph's estimator only when its scenario asks, see
-   run_config) or numpy over the particles per stage (the reference; the tests hold the two equal).
+   step, `./dmr bench estimator`) or numpy over the particles per stage (the reference; the
+   tests hold the two equal).
    b_i is a wheel-torque bias that each particle carries and the filter infers along with the
    velocities (a random walk): friction, a deadband or motor constants off their nominal values
    would otherwise pull every particle to the model's wrong steady speed, faster than any
