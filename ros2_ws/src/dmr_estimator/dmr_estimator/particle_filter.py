@@ -80,6 +80,7 @@ import numpy as np
 from dmr_dynamics.model import JACKKNIFE_COS_MIN, DMRModel, DMRParams, JackknifeError, wrap_angle
 
 RESAMPLERS = ("systematic", "stratified", "multinomial")
+MAX_SUBSTEPS = 100  # RK4 sub-steps of one propagation at most (1 ms at 10 Hz)
 # PFConfig overrides for a robot unlike its model (see the module docstring): `estimator_params`
 # of a scenario, or the estimator node's parameters
 MODEL_MISMATCH_LEVERS = {"pose_likelihood": True, "min_ess": 0.3, "adapt_rate": 0.05, "delay_walk": 0.02, "bias_walk": 0.001}
@@ -328,7 +329,10 @@ class ParticleFilter:
         state = np.stack([*m.q_from_leader_pose(x1, y1, th1, th2), self.z[:, 0], self.z[:, 1]])
         # The hitch angle relaxes with time constant h2 / v1: RK4 needs sub-steps well below it.
         v_max = float(np.max(np.abs(self.z[:, 0]))) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
-        substeps = max(cfg.substeps, math.ceil(dt * v_max / p.h2))  # h v / h2 <= 1: accurate, well inside RK4 stability
+        # h v / h2 <= 1: accurate, well inside RK4 stability. Capped: a particle faster than the cap
+        # allows is diverging (a long unseen prediction took one to 1e96 m/s, and the uncapped count
+        # overflowed); under-stepped, it goes non-finite and loses its weight below.
+        substeps = min(max(cfg.substeps, math.ceil(dt * v_max / p.h2)), MAX_SUBSTEPS)
         # unchecked: a particle that diverges or reaches the jack-knife becomes non-finite and loses its weight
         state = m.integrate(state, drive, p.motor_damping, dt / substeps, substeps, compiled=cfg.compiled)
         with np.errstate(all="ignore"):

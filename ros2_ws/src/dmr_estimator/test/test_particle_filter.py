@@ -137,6 +137,21 @@ def test_bad_inputs_never_give_nan():
     assert np.isfinite(est.v) and np.all(np.isfinite(est.covariance))
 
 
+def test_a_diverged_particle_is_lost_not_stepped_without_end():
+    """A long unseen prediction once took a particle near the jack-knife to 1e96 m/s, still
+    finite: the sub-step count it asked for overflowed the kernel's integer (and on the numpy
+    path would have run for ever). Capped, the particle goes non-finite and is resampled away."""
+    plant = Plant(z0=(0.15, 0.05))
+    pf = ParticleFilter(seed=2)
+    rng = np.random.default_rng(3)
+    drive(pf, plant, 10, rng)
+    pf.z[7] = (1e96, 1e96)
+    lost = pf.stats["particles lost"]
+    est, v, w = drive(pf, plant, 1, rng, start=10)[0]
+    assert pf.stats["particles lost"] > lost and np.all(np.isfinite(pf.z)) and np.abs(pf.z).max() < 10
+    assert abs(est.v - v) < 0.05 and np.all(np.isfinite(est.covariance))
+
+
 def _true_pose(plant):
     return np.array([*plant.model.leader_pose(plant.q), plant.q[2]])
 
