@@ -54,6 +54,24 @@ REAL_TIME_TESTS = (
 )
 
 
+def _real_time(nodeid: str) -> bool:
+    return any(nodeid == entry or nodeid.startswith(entry + "::") for entry in REAL_TIME_TESTS)
+
+
+# The CPU goes to the real-time tests first, as a robot's computer gives it to its control loop:
+# the other worker's tests (library, lockstep runs: timing changes nothing in their results) run
+# at this niceness, the real-time ones at 0. A stall of 0.33 s under the other worker's load once
+# folded the robots of a real-time fault run (catching up at 0.5 m/s after a bridge kill). Only
+# as root, who may lower a niceness again; elsewhere every test runs alike.
+OTHER_TESTS_NICENESS = 10
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    if os.geteuid() == 0:  # before the test's fixtures: the processes they start inherit it
+        os.setpriority(os.PRIO_PROCESS, 0, 0 if _real_time(item.nodeid) else OTHER_TESTS_NICENESS)
+
+
 def pytest_xdist_make_scheduler(config, log):
     """Load scheduling with REAL_TIME_TESTS as one work unit (xdist's own loadgroup marks do not
     reach its scheduler under pytest 9: it rewrites a node id attribute pytest no longer reads)."""
@@ -63,8 +81,7 @@ def pytest_xdist_make_scheduler(config, log):
 
     class RealTimeTogether(LoadScopeScheduling):
         def _split_scope(self, nodeid):
-            real_time = any(nodeid == entry or nodeid.startswith(entry + "::") for entry in REAL_TIME_TESTS)
-            return "real time" if real_time else nodeid
+            return "real time" if _real_time(nodeid) else nodeid
 
     return RealTimeTogether(config, log)
 

@@ -119,3 +119,10 @@ def test_dmr_entry_point_dispatches():
         assert command in result.stdout
     bad = subprocess.run([str(REPO / "dmr"), "bench", "nothing"], capture_output=True, text=True, timeout=300)
     assert bad.returncode != 0 and "invalid choice" in bad.stderr
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="only root may give a real-time test its niceness back")
+def test_tests_that_are_not_real_time_run_niced_and_their_children_too():
+    """conftest.py gives the CPU to the real-time tests first; this file is not one of them."""
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpriority(os.PRIO_PROCESS, 0))"], capture_output=True, text=True)
+    assert int(child.stdout) == os.getpriority(os.PRIO_PROCESS, 0) > 0
