@@ -231,18 +231,26 @@ def _quaternion(yaw):
     return fg.Quaternion(x=x, y=y, z=z, w=w)
 
 
+def _numbered(shapes) -> list:
+    """(marker id, shape) of the shapes in a period's markers, numbered within each namespace; not
+    the plan: /dmr/path draws it (latched, once)."""
+    ids = Counter()
+    out = []
+    for s in shapes:
+        if s.ns != "plan":
+            out.append((ids[s.ns], s))
+            ids[s.ns] += 1
+    return out
+
+
 def _marker_array(shapes, stamp) -> MarkerArray:
     """The shapes but the plan as markers in `world`, after a DELETEALL (a shape that is gone
     leaves no ghost). The reference for _marker_array_cdr, which the viewer publishes."""
     clear = Marker(action=Marker.DELETEALL)
     clear.header.frame_id = WORLD_FRAME
     out = MarkerArray(markers=[clear])
-    ids = {}
-    for s in shapes:
-        if s.ns == "plan":
-            continue  # /dmr/path draws it (latched, once): not in every period's message
-        ids[s.ns] = ids.get(s.ns, -1) + 1
-        m = Marker(ns=s.ns, id=ids[s.ns], action=Marker.ADD, type=_MARKER_TYPES[s.kind])
+    for marker_id, s in _numbered(shapes):
+        m = Marker(ns=s.ns, id=marker_id, action=Marker.ADD, type=_MARKER_TYPES[s.kind])
         m.header.frame_id, m.header.stamp = WORLD_FRAME, stamp
         m.pose.position.x, m.pose.position.y, m.pose.position.z = float(s.x), float(s.y), float(s.z)
         o = m.pose.orientation
@@ -300,15 +308,13 @@ def _marker_array_cdr(shapes, stamp) -> bytes:
         align(4)
         out.extend(struct.pack("<I?", 0, False))  # mesh_file data, mesh_use_embedded_materials
 
-    drawn = [s for s in shapes if s.ns != "plan"]  # /dmr/path draws the plan
+    drawn = _numbered(shapes)
     out.extend(struct.pack("<I", len(drawn) + 1))
     marker("", 0, Marker.ARROW, Marker.DELETEALL, (0, 0))  # the DELETEALL first, unstamped as _marker_array's
-    ids = {}
-    for s in drawn:
-        ids[s.ns] = ids.get(s.ns, -1) + 1
+    for marker_id, s in drawn:
         pose = (float(s.x), float(s.y), float(s.z), *yaw_to_quaternion(s.yaw))
         points = [(x, y, s.z) for x, y in s.points]
-        marker(s.ns, ids[s.ns], _MARKER_TYPES[s.kind], Marker.ADD, (stamp.sec, stamp.nanosec), pose, s.size, s.color, points)
+        marker(s.ns, marker_id, _MARKER_TYPES[s.kind], Marker.ADD, (stamp.sec, stamp.nanosec), pose, s.size, s.color, points)
     return bytes(out)
 
 
