@@ -169,4 +169,4 @@ def test_the_firmware_in_the_graph_tracks_like_the_library(build, tmp_path):
     graph = bag_metrics(bag, transient=7.5)["e_rms"]
     library = simulate(load_scenario("trial2_lane_change").with_(duration=15.0)).metrics["e_rms"]
     for k in ("x", "y", "theta"):
-        assert graph[k] <= 1.3 * library[k] + 0.005, (graph, library)
+        assert graph[k] <= 1.3 * library[k] + 0.005, (graph, library, f"AVR lag at most {lag:.3f} s")
