@@ -150,8 +150,8 @@ class PFConfig:
             raise ValueError(f"estimator.resampler must be one of {', '.join(RESAMPLERS)}, got {self.resampler!r}")
         if not (isinstance(self.reacquire_frames, int) and self.reacquire_frames >= 2):
             raise ValueError(f"estimator.reacquire_frames must be an integer >= 2, got {self.reacquire_frames!r}")
-        if not (isinstance(self.substeps, int) and self.substeps >= 1):
-            raise ValueError(f"estimator.substeps must be an integer >= 1, got {self.substeps!r}")
+        if not (isinstance(self.substeps, int) and 1 <= self.substeps <= MAX_SUBSTEPS):
+            raise ValueError(f"estimator.substeps must be an integer in 1..{MAX_SUBSTEPS}, got {self.substeps!r}")
         for name in ("pose_likelihood", "innovation_gate", "converge_first", "compiled"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"estimator.{name} must be true or false, got {getattr(self, name)!r}")

@@ -245,6 +245,8 @@ def test_config_validation():
         ({"resampler": "best"}, "resampler"),
         ({"sigma_v": 0.0}, "sigma_v"),
         ({"ess_threshold": 1.5}, "ess_threshold"),
+        ({"substeps": 0}, "substeps"),
+        ({"substeps": 101}, "substeps"),  # beyond MAX_SUBSTEPS, the cap on what the speed asks for
     ]:
         with pytest.raises(ValueError, match=key):
             PFConfig(**bad)
