@@ -100,7 +100,10 @@ class DMRSim(DMRNode):
             raise ParameterError("parameter 'faults': a kill is the launcher's; dmr_sim holds its period only in lockstep")
         self.holds = sorted({f.at for f in kills})  # run times whose periods wait for the launcher's kill
         faults = [f for f in faults if not isinstance(f, Kill)]
-        self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"], faults=[f for f in faults if f.TYPE in PLANT_FAULTS])
+        # floats, not numba's kernel: one robot at 10 Hz takes ~0.3 ms a period either way, and
+        # numba's import and cache load would add ~1.5 s of CPU to the graph's start
+        plant_faults = [f for f in faults if f.TYPE in PLANT_FAULTS]
+        self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"], faults=plant_faults, compiled=False)
         self._start = None  # plant time at /dmr/start: fault times count from it
         self.unplugs = [f for f in faults if isinstance(f, Unplug)]
         self.unplugged = False

@@ -13,7 +13,7 @@ from dmr_bringup.scenario import load_scenario
 from dmr_controller import make_controller
 from dmr_controller.base import Observation
 from dmr_controller.trajectory import Sinusoid
-from dmr_dynamics.model import DMRModel
+from dmr_dynamics.model import DMRModel, warm
 
 
 def main(argv=None):
@@ -26,6 +26,7 @@ def main(argv=None):
         per = min(timeit.repeat(lambda ctrl=ctrl: ctrl.step(obs, (0.15, 0.05), ref, 0.1), number=500, repeat=5)) / 500
         print(f"controller {name:9s} {per * 1e6:8.1f} us/step")
     scenario = load_scenario("trial1_sinusoid").with_(duration=60.0, estimator="ideal")
+    warm()  # the plant's compiled sub-steps loaded before the clock starts
     for substep in (0.005, 0.01):
         start = time.perf_counter()
         simulate(scenario, plant_substep=substep)

@@ -2,15 +2,19 @@
 
 Prints microseconds per scalar zdot call, batch throughput at N = 200 and 10,000, and the ratio
 against the baseline: the straightforward matrix form (4x4 numpy M, V, J, J_dot; J^T M J
-products; a 2x2 solve), run in the same process on the same states.
+products; a 2x2 solve), run in the same process on the same states. Then the plant's control
+period (a realistic robot, 10 sub-steps of 10 ms) with numba's kernel (the library's default)
+against the plain floats dmr_sim uses, alternated in the same process.
 """
 
 import sys
+import time
 import timeit
 
 import numpy as np
 
-from dmr_dynamics.model import DMRModel
+from dmr_dynamics.model import DMRModel, warm
+from dmr_dynamics.plant import Plant, PlantEffects
 
 
 def baseline_zdot(model, q, z, tau):
@@ -49,6 +53,17 @@ def main(argv=None):
             lambda qs=qs, zs=zs, taus=taus: [model.zdot(a, b, c) for a, b, c in zip(qs, zs, taus)], repeat=3, number=2 if n < 1000 else 1
         )
         print(f"zdot batch N={n:>6}: {batch:8.1f} us/batch  ({n / batch:6.1f} states/us, {loop / batch:5.1f} x a loop of scalar calls)")
+    warm()
+    effects = PlantEffects(coulomb_friction=0.006, motor_deadband=0.5, actuation_delay=0.05)
+    best = {False: float("inf"), True: float("inf")}
+    for _ in range(3):
+        for compiled in best:
+            plant, volts = Plant(effects=effects, z0=(0.1, 0.0), substep=0.01, compiled=compiled), rng.uniform(0.5, 3.0, (300, 2))
+            start = time.perf_counter()
+            for v in volts:
+                plant.step(0.1, v)
+            best[compiled] = min(best[compiled], (time.perf_counter() - start) / len(volts) * 1e6)
+    print(f"plant, one 0.1 s period: {best[True]:8.1f} us compiled, {best[False]:.1f} us on floats ({best[False] / best[True]:.1f} x)")
     return 0
 
 

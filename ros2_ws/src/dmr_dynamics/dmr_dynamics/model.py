@@ -414,6 +414,23 @@ class DMRModel:
                 x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x
 
+    def integrate_path(self, x, drive_right, drive_left, damping: float, coulomb: float, h: float, compiled: bool = False):
+        """len(drive_right) RK4 steps of h of motor_dynamics (checked) from one state x (six
+        floats), step i under the drive (drive_right[i], drive_left[i]): the plant's sub-steps.
+        Returns the new state as a list; raises JackknifeError where a stage reaches the
+        jack-knife or a step crosses it. compiled: numba's kernel, else plain floats (math)."""
+        if compiled:
+            kernel = numba_kernels().rk4_path
+            drive_right, drive_left = np.asarray(drive_right, dtype=float), np.asarray(drive_left, dtype=float)
+        else:
+            kernel = SCALAR.rk4_path
+        *out, stopped, phi = kernel(*(float(v) for v in x), drive_right, drive_left, float(damping), float(coulomb), float(h), self._k)
+        if stopped == 1:
+            self._check_cos(math.cos(phi), phi)  # raises, with the model's own message
+        if stopped:
+            raise JackknifeError(f"jack-knife (Assumption 1): th1 - th2 crossed pi/2 within a sub-step, now {phi:.4f} rad")
+        return out
+
     def _zdot_closed(self, phi, z1, z2, tR, tL, xp, check):
         """Closed form of (9) for floats (xp=math) or arrays (xp=numpy)."""
         if check:
@@ -480,9 +497,10 @@ class DMRModel:
 
 # ----------------------------------------------------------------- the closed form, written once
 # (9) and (6) in closed form over `xp`, a module with cos / sin / tanh, bound by _bind to math
-# (floats: the plant's hot loop), to numpy (arrays: the particle filter's reference path) and,
-# compiled by numba, to math again (the filter's kernel, `numba_kernels()`). No checks in here: the
-# callers check the jack-knife (a compiled kernel cannot raise ours).
+# (floats: dmr_sim's plant), to numpy (arrays: the particle filter's reference path) and, compiled
+# by numba, to math again (the filter's and the library plant's kernels, `numba_kernels()`). Nothing
+# in here raises (a compiled kernel cannot raise ours): _rk4_path reports where it met the
+# jack-knife and DMRModel.integrate_path raises; the filter's particles just go non-finite.
 
 
 class _Constants(NamedTuple):
@@ -588,11 +606,49 @@ def _rk4_columns(x, dR, dL, damping, coulomb, h, substeps, k):
     return out
 
 
+def _rk4_path(x0, x1, x2, x3, x4, x5, dR, dL, damping, coulomb, h, k):
+    """One state through len(dR) RK4 steps of h of _motor_rates, step i under the drive (dR[i],
+    dL[i]): DMRModel.integrate_path's kernel (the plant's hot loop; math on floats, or compiled).
+    Stops at the first stage whose |cos(th1 - th2)| is below JACKKNIFE_COS_MIN (or NaN), or after
+    a step over which cos(th1 - th2) changed sign (a fold that stepped over pi/2 between stages).
+    Returns the state reached, then why it stopped (0: it did not, 1: a stage at the jack-knife,
+    2: a sign change) and that th1 - th2."""
+    before = xp.cos(x3 - x2)  # noqa: F821 (bound by _bind)
+    for i in range(len(dR)):
+        r, l = dR[i], dL[i]  # noqa: E741
+        if not abs(xp.cos(x3 - x2)) >= JACKKNIFE_COS_MIN:  # noqa: F821
+            return x0, x1, x2, x3, x4, x5, 1, x3 - x2
+        a0, a1, a2, a3, a4, a5 = _motor_rates(x2, x3, x4, x5, r, l, damping, coulomb, k)
+        p2, p3 = x2 + 0.5 * h * a2, x3 + 0.5 * h * a3
+        if not abs(xp.cos(p3 - p2)) >= JACKKNIFE_COS_MIN:  # noqa: F821
+            return x0, x1, x2, x3, x4, x5, 1, p3 - p2
+        b0, b1, b2, b3, b4, b5 = _motor_rates(p2, p3, x4 + 0.5 * h * a4, x5 + 0.5 * h * a5, r, l, damping, coulomb, k)
+        p2, p3 = x2 + 0.5 * h * b2, x3 + 0.5 * h * b3
+        if not abs(xp.cos(p3 - p2)) >= JACKKNIFE_COS_MIN:  # noqa: F821
+            return x0, x1, x2, x3, x4, x5, 1, p3 - p2
+        c0, c1, c2, c3, c4, c5 = _motor_rates(p2, p3, x4 + 0.5 * h * b4, x5 + 0.5 * h * b5, r, l, damping, coulomb, k)
+        p2, p3 = x2 + h * c2, x3 + h * c3
+        if not abs(xp.cos(p3 - p2)) >= JACKKNIFE_COS_MIN:  # noqa: F821
+            return x0, x1, x2, x3, x4, x5, 1, p3 - p2
+        d0, d1, d2, d3, d4, d5 = _motor_rates(p2, p3, x4 + h * c4, x5 + h * c5, r, l, damping, coulomb, k)
+        x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x3 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        x4 += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        x5 += h / 6.0 * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+        after = xp.cos(x3 - x2)  # noqa: F821
+        if after * before < 0.0:
+            return x0, x1, x2, x3, x4, x5, 2, x3 - x2
+        before = after
+    return x0, x1, x2, x3, x4, x5, 0, x3 - x2
+
+
 def _bind(xp, jit=None) -> types.SimpleNamespace:
     """The closed form's functions with `xp` bound (and each compiled by `jit`, if given)."""
     scope = {**globals(), "xp": xp}
     bound = types.SimpleNamespace(xp=xp)
-    for name in ("_terms", "_zdot_closed", "_motor_rates", "_rk4_columns"):
+    for name in ("_terms", "_zdot_closed", "_motor_rates", "_rk4_columns", "_rk4_path"):
         fn = types.FunctionType(globals()[name].__code__, scope, name)
         scope[name] = jit(fn) if jit else fn  # later functions call the bound earlier ones
         setattr(bound, name[1:], scope[name])
@@ -613,8 +669,9 @@ def numba_kernels() -> types.SimpleNamespace:
 
 
 def warm():
-    """Compile (or load from numba's cache) the kernel for the types the filter calls it with."""
+    """Compile (or load from numba's cache) the kernels for the types the filter and the plant call them with."""
     model = DMRModel()
     x = np.zeros((6, 2))
     x[4] = 0.1
     model.integrate(x, np.ones((2, 2)), 0.01, 0.01, 1)
+    model.integrate_path([0.0, 0.0, 0.0, 0.0, 0.1, 0.0], [0.01, 0.01], [0.01, 0.01], 0.002, 0.006, 0.01, compiled=True)

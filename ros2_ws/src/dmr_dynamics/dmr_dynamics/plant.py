@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from .faults import Fault
-from .model import COULOMB_SMOOTHING, DMRModel, DMRParams, JackknifeError, check_fields
+from .model import COULOMB_SMOOTHING, DMRModel, DMRParams, check_fields
 
 WHEEL_CHOICES = ("right", "left", "both")
 
@@ -170,6 +170,7 @@ class Plant:
         substep: float = 0.002,
         disturbance_phase=(0.0, math.pi / 2),
         faults=(),
+        compiled: bool = True,
     ):
         if not (substep > 0 and math.isfinite(substep)):
             raise ValueError(f"substep must be a positive number of seconds, got {substep!r}")
@@ -177,6 +178,7 @@ class Plant:
         self.effects = effects or PlantEffects()
         self.model = DMRModel(self.params)
         self.substep = float(substep)
+        self.compiled = compiled  # numba's kernel for the sub-steps (DMRModel.integrate_path), else floats
         self.q = np.array(q0, dtype=float)
         self.z = np.array(z0, dtype=float)
         self.t = 0.0
@@ -240,20 +242,20 @@ class Plant:
         h = dt / n
         while self._pushes and self._pushes[0].at < self.t + dt - 1e-9:
             self._push(self._pushes.pop(0))
-        x = (*self.q.tolist(), *self.z.tolist())
-        c = math.cos(x[3] - x[2])
+        # Everything but the speed terms is constant over a sub-step: the motor drive a V (after
+        # delay, clamp and deadband) and the disturbance, taken at the sub-step's middle.
+        drive_right, drive_left = [], []
         for _ in range(n):
             self._update_applied()
-            # Everything but the speed terms is constant over a sub-step: the motor drive a V
-            # (after clamp and deadband) and the disturbance, taken at the sub-step's middle.
-            drive = self._wheel_torque((0.0, 0.0), self._applied, self.t + 0.5 * h)
-            x = self._rk4(x, drive, h)
+            right, left = self._wheel_torque((0.0, 0.0), self._applied, self.t + 0.5 * h)
+            drive_right.append(right)
+            drive_left.append(left)
             self.t += h
-            # the model's guard sees |cos(th1 - th2)| near 0 only where a stage lands there; a
-            # fast fold steps over pi/2 between stages (a 1 s stall did), so watch its sign too
-            c, before = math.cos(x[3] - x[2]), c
-            if c * before < 0.0:
-                raise JackknifeError(f"jack-knife (Assumption 1): th1 - th2 crossed pi/2 within a sub-step, now {x[3] - x[2]:.4f} rad")
+        # the model's guard sees |cos(th1 - th2)| near 0 only where a stage lands there; a fast
+        # fold steps over pi/2 between stages (a 1 s stall did), so the path watches its sign too
+        x = self.model.integrate_path(
+            (*self.q.tolist(), *self.z.tolist()), drive_right, drive_left, self._damping, self._coulomb, h, self.compiled
+        )
         self.q = np.array(x[:4])
         self.z = np.array(x[4:])
         self._update_applied()
@@ -263,18 +265,6 @@ class Plant:
         """An impulse: (v1, w1) jump by (dv, dw); z = [v1 cos(th1 - th2), w1] (7) follows."""
         c = math.cos(self.q[3] - self.q[2])
         self.z = self.z + np.array([push.dv * c, push.dw])
-
-    def _rk4(self, x, drive, h):
-        """RK4 over plain floats: the plant's hot loop (numpy per stage would dominate)."""
-        f = self._deriv
-        k1 = f(x, drive)
-        k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)], drive)
-        k3 = f([a + 0.5 * h * b for a, b in zip(x, k2)], drive)
-        k4 = f([a + h * b for a, b in zip(x, k3)], drive)
-        return [a + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-
-    def _deriv(self, x, drive):
-        return self.model.motor_dynamics(x, drive, self._damping, self._coulomb, check=True)
 
     def state(self) -> np.ndarray:
         """x = [x1, y1, th1, th2, x1_dot, y1_dot, th1_dot, th2_dot] of the true robot."""

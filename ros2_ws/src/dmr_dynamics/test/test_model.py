@@ -248,9 +248,30 @@ def test_reduced_terms_and_torque_inverse():
 def test_the_plant_sees_a_fold_that_steps_over_pi_2():
     """0.01 rad short of the jack-knife, yawing at 8 rad/s: one 2 ms sub-step crosses pi/2 with
     |cos(th1 - th2)| never near 0 at an RK4 stage (a 1 s motor stall in ./dmr bench faults folded
-    the robots this way unnoticed); the plant refuses to go on."""
-    plant = Plant(q0=(0.0, 0.0, 0.0, math.pi / 2 - 0.01), z0=(0.0, 8.0))
-    with pytest.raises(JackknifeError, match="crossed pi/2"):
-        plant.step(0.002, (0.0, 0.0))
-    plant = Plant(q0=(0.0, 0.0, 0.0, math.pi / 2 - 0.05), z0=(0.0, 8.0))
-    plant.step(0.002, (0.0, 0.0))  # short of it: goes on
+    the robots this way unnoticed); the plant refuses to go on, on floats and compiled alike."""
+    for compiled in (False, True):
+        plant = Plant(q0=(0.0, 0.0, 0.0, math.pi / 2 - 0.01), z0=(0.0, 8.0), compiled=compiled)
+        with pytest.raises(JackknifeError, match="crossed pi/2"):
+            plant.step(0.002, (0.0, 0.0))
+        plant = Plant(q0=(0.0, 0.0, 0.0, math.pi / 2 - 0.05), z0=(0.0, 8.0), compiled=compiled)
+        plant.step(0.002, (0.0, 0.0))  # short of it: goes on
+        plant = Plant(q0=(0.0, 0.0, 0.0, math.pi / 2), compiled=compiled)  # on it: M_bar is singular
+        with pytest.raises(JackknifeError, match="M_bar is singular"):
+            plant.step(0.002, (0.0, 0.0))
+
+
+def test_the_plants_compiled_sub_steps_are_its_float_ones():
+    """Plant(compiled=True), the library's default (numba's kernel, DMRModel.integrate_path),
+    against the floats dmr_sim uses: a realistic robot (Coulomb friction, deadband, delay, a
+    disturbance torque, motors 10 % apart) under random voltages for 60 s ends in the same state."""
+    from dmr_dynamics.plant import PlantEffects
+
+    effects = PlantEffects(coulomb_friction=0.006, motor_deadband=0.5, actuation_delay=0.05, tau_d=0.002, motor_gain_spread=0.1)
+    ends = []
+    for compiled in (False, True):
+        plant, rng = Plant(effects=effects, z0=(0.1, 0.0), substep=0.01, compiled=compiled), np.random.default_rng(0)
+        for _ in range(600):
+            plant.step(0.1, (2.0 + rng.normal(), 1.5 + rng.normal()))
+        ends.append(np.concatenate([plant.q, plant.z, [plant.t]]))
+    assert np.abs(ends[0][:2]).max() > 0.5  # it went somewhere
+    np.testing.assert_allclose(ends[1], ends[0], rtol=1e-12, atol=1e-12)
