@@ -581,6 +581,30 @@ def _motor_rates(th2, th1, z1, z2, dR, dL, damping, coulomb, k):
     return v2 * xp.cos(th2), v2 * xp.sin(th2), (z1 * s / c - k.h1 * c * z2) * k.ih2, z2, d1, d2  # noqa: F821
 
 
+def _rk4_once(x2, x3, x4, x5, r, l, damping, coulomb, h, k):  # noqa: E741
+    """One RK4 step of h of _motor_rates under the drive (r, l): the increments of the six states,
+    then th1 - th2 at each of the four stages (for a caller that watches the jack-knife)."""
+    a0, a1, a2, a3, a4, a5 = _motor_rates(x2, x3, x4, x5, r, l, damping, coulomb, k)
+    s2, s3 = x2 + 0.5 * h * a2, x3 + 0.5 * h * a3  # th2, th1 at the second stage
+    b0, b1, b2, b3, b4, b5 = _motor_rates(s2, s3, x4 + 0.5 * h * a4, x5 + 0.5 * h * a5, r, l, damping, coulomb, k)
+    t2, t3 = x2 + 0.5 * h * b2, x3 + 0.5 * h * b3  # the third
+    c0, c1, c2, c3, c4, c5 = _motor_rates(t2, t3, x4 + 0.5 * h * b4, x5 + 0.5 * h * b5, r, l, damping, coulomb, k)
+    u2, u3 = x2 + h * c2, x3 + h * c3  # the fourth
+    d0, d1, d2, d3, d4, d5 = _motor_rates(u2, u3, x4 + h * c4, x5 + h * c5, r, l, damping, coulomb, k)
+    return (
+        h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0),
+        h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
+        h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2),
+        h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
+        h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4),
+        h / 6.0 * (a5 + 2.0 * b5 + 2.0 * c5 + d5),
+        x3 - x2,
+        s3 - s2,
+        t3 - t2,
+        u3 - u2,
+    )
+
+
 def _rk4_columns(x, dR, dL, damping, coulomb, h, substeps, k):
     """`substeps` RK4 steps of h of _motor_rates for each column of x (6, N), each with its own
     drive (dR[i], dL[i]): DMRModel.integrate's kernel, meant compiled (a loop per state)."""
@@ -588,20 +612,8 @@ def _rk4_columns(x, dR, dL, damping, coulomb, h, substeps, k):
     for i in range(x.shape[1]):
         x0, x1, x2, x3, x4, x5 = out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i]
         for _ in range(substeps):
-            a0, a1, a2, a3, a4, a5 = _motor_rates(x2, x3, x4, x5, dR[i], dL[i], damping, coulomb, k)
-            b0, b1, b2, b3, b4, b5 = _motor_rates(
-                x2 + 0.5 * h * a2, x3 + 0.5 * h * a3, x4 + 0.5 * h * a4, x5 + 0.5 * h * a5, dR[i], dL[i], damping, coulomb, k
-            )
-            c0, c1, c2, c3, c4, c5 = _motor_rates(
-                x2 + 0.5 * h * b2, x3 + 0.5 * h * b3, x4 + 0.5 * h * b4, x5 + 0.5 * h * b5, dR[i], dL[i], damping, coulomb, k
-            )
-            d0, d1, d2, d3, d4, d5 = _motor_rates(x2 + h * c2, x3 + h * c3, x4 + h * c4, x5 + h * c5, dR[i], dL[i], damping, coulomb, k)
-            x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-            x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-            x2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-            x3 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-            x4 += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-            x5 += h / 6.0 * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+            i0, i1, i2, i3, i4, i5, _, _, _, _ = _rk4_once(x2, x3, x4, x5, dR[i], dL[i], damping, coulomb, h, k)
+            x0, x1, x2, x3, x4, x5 = x0 + i0, x1 + i1, x2 + i2, x3 + i3, x4 + i4, x5 + i5
         out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i] = x0, x1, x2, x3, x4, x5
     return out
 
@@ -609,34 +621,17 @@ def _rk4_columns(x, dR, dL, damping, coulomb, h, substeps, k):
 def _rk4_path(x0, x1, x2, x3, x4, x5, dR, dL, damping, coulomb, h, k):
     """One state through len(dR) RK4 steps of h of _motor_rates, step i under the drive (dR[i],
     dL[i]): DMRModel.integrate_path's kernel (the plant's hot loop; math on floats, or compiled).
-    Stops at the first stage whose |cos(th1 - th2)| is below JACKKNIFE_COS_MIN (or NaN), or after
-    a step over which cos(th1 - th2) changed sign (a fold that stepped over pi/2 between stages).
-    Returns the state reached, then why it stopped (0: it did not, 1: a stage at the jack-knife,
-    2: a sign change) and that th1 - th2."""
+    Stops before a step with a stage whose |cos(th1 - th2)| is below JACKKNIFE_COS_MIN (or NaN),
+    or after a step over which cos(th1 - th2) changed sign (a fold that stepped over pi/2 between
+    stages). Returns the state reached, then why it stopped (0: it did not, 1: a stage at the
+    jack-knife, 2: a sign change) and that th1 - th2."""
     before = xp.cos(x3 - x2)  # noqa: F821 (bound by _bind)
     for i in range(len(dR)):
-        r, l = dR[i], dL[i]  # noqa: E741
-        if not abs(xp.cos(x3 - x2)) >= JACKKNIFE_COS_MIN:  # noqa: F821
-            return x0, x1, x2, x3, x4, x5, 1, x3 - x2
-        a0, a1, a2, a3, a4, a5 = _motor_rates(x2, x3, x4, x5, r, l, damping, coulomb, k)
-        p2, p3 = x2 + 0.5 * h * a2, x3 + 0.5 * h * a3
-        if not abs(xp.cos(p3 - p2)) >= JACKKNIFE_COS_MIN:  # noqa: F821
-            return x0, x1, x2, x3, x4, x5, 1, p3 - p2
-        b0, b1, b2, b3, b4, b5 = _motor_rates(p2, p3, x4 + 0.5 * h * a4, x5 + 0.5 * h * a5, r, l, damping, coulomb, k)
-        p2, p3 = x2 + 0.5 * h * b2, x3 + 0.5 * h * b3
-        if not abs(xp.cos(p3 - p2)) >= JACKKNIFE_COS_MIN:  # noqa: F821
-            return x0, x1, x2, x3, x4, x5, 1, p3 - p2
-        c0, c1, c2, c3, c4, c5 = _motor_rates(p2, p3, x4 + 0.5 * h * b4, x5 + 0.5 * h * b5, r, l, damping, coulomb, k)
-        p2, p3 = x2 + h * c2, x3 + h * c3
-        if not abs(xp.cos(p3 - p2)) >= JACKKNIFE_COS_MIN:  # noqa: F821
-            return x0, x1, x2, x3, x4, x5, 1, p3 - p2
-        d0, d1, d2, d3, d4, d5 = _motor_rates(p2, p3, x4 + h * c4, x5 + h * c5, r, l, damping, coulomb, k)
-        x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-        x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        x2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        x3 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-        x4 += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-        x5 += h / 6.0 * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+        i0, i1, i2, i3, i4, i5, p1, p2, p3, p4 = _rk4_once(x2, x3, x4, x5, dR[i], dL[i], damping, coulomb, h, k)
+        for phi in (p1, p2, p3, p4):
+            if not abs(xp.cos(phi)) >= JACKKNIFE_COS_MIN:  # noqa: F821
+                return x0, x1, x2, x3, x4, x5, 1, phi
+        x0, x1, x2, x3, x4, x5 = x0 + i0, x1 + i1, x2 + i2, x3 + i3, x4 + i4, x5 + i5
         after = xp.cos(x3 - x2)  # noqa: F821
         if after * before < 0.0:
             return x0, x1, x2, x3, x4, x5, 2, x3 - x2
@@ -648,7 +643,7 @@ def _bind(xp, jit=None) -> types.SimpleNamespace:
     """The closed form's functions with `xp` bound (and each compiled by `jit`, if given)."""
     scope = {**globals(), "xp": xp}
     bound = types.SimpleNamespace(xp=xp)
-    for name in ("_terms", "_zdot_closed", "_motor_rates", "_rk4_columns", "_rk4_path"):
+    for name in ("_terms", "_zdot_closed", "_motor_rates", "_rk4_once", "_rk4_columns", "_rk4_path"):
         fn = types.FunctionType(globals()[name].__code__, scope, name)
         scope[name] = jit(fn) if jit else fn  # later functions call the bound earlier ones
         setattr(bound, name[1:], scope[name])
@@ -662,10 +657,16 @@ SCALAR, ARRAY = _bind(math), _bind(np)
 def numba_kernels() -> types.SimpleNamespace:
     """The closed form compiled by numba, float64 without fast-math (equal to the numpy path to
     rounding); error_model numpy: a division by zero gives inf, as in numpy, not an exception.
-    cache=True keeps the machine code beside this file: `./dmr` compiles it at install (`warm`)."""
+    cache=True keeps the machine code beside this file: `./dmr` compiles it at install (`warm`).
+    The helpers are inlined into the kernels that call them (numba's inline="always"): called, the
+    one RK4 step shared by both kernels made the filter's step 0.4-0.7 ms slower at 200 particles."""
     import numba
 
-    return _bind(math, numba.njit(cache=True, error_model="numpy"))
+    def jit(fn):
+        inline = "never" if fn.__name__ in ("_rk4_columns", "_rk4_path") else "always"
+        return numba.njit(cache=True, error_model="numpy", inline=inline)(fn)
+
+    return _bind(math, jit)
 
 
 def warm():
