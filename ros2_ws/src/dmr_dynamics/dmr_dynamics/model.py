@@ -414,7 +414,7 @@ class DMRModel:
                 x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x
 
-    def integrate_path(self, x, drive_right, drive_left, damping: float, coulomb: float, h: float, compiled: bool = False):
+    def integrate_path(self, x, drive_right, drive_left, damping: float, coulomb: float, h: float, compiled: bool = True):
         """len(drive_right) RK4 steps of h of motor_dynamics (checked) from one state x (six
         floats), step i under the drive (drive_right[i], drive_left[i]): the plant's sub-steps.
         Returns the new state as a list; raises JackknifeError where a stage reaches the
