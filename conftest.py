@@ -11,8 +11,14 @@ import sys
 import time
 
 import pytest
+from hypothesis import settings
 
 from dmr_bringup.supervisor import ros_environment
+
+# No timing in tests (speed is the benchmarks'): Hypothesis's 200 ms deadline per example failed a
+# closed-form test whose first example took 0.5 s under the other worker's load
+settings.register_profile("dmr", deadline=None)
+settings.load_profile("dmr")
 
 
 def _test_domains():

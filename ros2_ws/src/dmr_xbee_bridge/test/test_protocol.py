@@ -119,7 +119,7 @@ def test_bad_mode_is_an_error():
         P.LinkEncoder("api")
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(
     mode=st.sampled_from(P.API_MODES),
     payloads=st.lists(st.binary(min_size=1, max_size=60), min_size=1, max_size=6),
@@ -145,7 +145,7 @@ def test_any_payload_survives_chunking_and_garbage(mode, payloads, garbage, cuts
     assert [f.rf_data for f in frames] == payloads
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(mode=st.sampled_from(P.API_MODES), noise=st.binary(max_size=400))
 def test_parser_never_raises(mode, noise):
     parser = P.FrameParser(mode)
