@@ -396,22 +396,15 @@ class DMRModel:
     def integrate(self, x, drive, damping: float, h: float, substeps: int, compiled: bool = True):
         """`substeps` RK4 steps of h of motor_dynamics (coulomb 0, unchecked) for N states at once:
         x (6, N), drive (2, N); returns the new (6, N). compiled: numba's kernel (`numba_kernels()`),
-        else numpy over the batch per stage (the reference, equal to rounding: see the tests)."""
+        else the same RK4 step (`_rk4_once`) in numpy over the batch (the reference, equal to
+        rounding: see the tests)."""
         if compiled:
             x = np.ascontiguousarray(x, dtype=float)
             dR, dL = (np.ascontiguousarray(d, dtype=float) for d in np.broadcast_arrays(drive[0], drive[1], x[0])[:2])
             return numba_kernels().rk4_columns(x, dR, dL, float(damping), 0.0, float(h), int(substeps), self._k)
-
-        def f(s):
-            return np.stack(self.motor_dynamics(s, drive, damping, check=False))
-
         with np.errstate(all="ignore"):  # a state that diverges becomes non-finite (the caller weights it out)
             for _ in range(substeps):
-                k1 = f(x)
-                k2 = f(x + 0.5 * h * k1)
-                k3 = f(x + 0.5 * h * k2)
-                k4 = f(x + h * k3)
-                x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+                x = x + np.stack(ARRAY.rk4_once(x[2], x[3], x[4], x[5], drive[0], drive[1], damping, 0.0, h, self._k)[:6])
         return x
 
     def integrate_path(self, x, drive_right, drive_left, damping: float, coulomb: float, h: float, compiled: bool = True):
