@@ -137,7 +137,8 @@ def test_a_real_client_sees_the_bag_and_a_stalled_one_changes_nothing(tmp_path, 
     # (decoded by Foxglove's own parsers, as every topic of the bag)
     decoded = foxglove_decode(bag)
     assert {"/dmr/markers", "/dmr/path", "/dmr/tracking_error"} <= set(decoded)
-    assert decoded["/dmr/markers"]["count"] == len(recorded)  # one scene per leader pose
+    # one scene per markers_period (0.2 s) of the leader's stamps: every other pose at 10 Hz
+    assert decoded["/dmr/markers"]["count"] == (len(recorded) + 1) // 2
 
 
 def test_replay_with_view_serves_the_bag_and_draws_it_anew(tmp_path, fast_runs):

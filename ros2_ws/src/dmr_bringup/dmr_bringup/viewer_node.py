@@ -11,9 +11,10 @@ beyond `client_backlog` (the SDK drops for that client); logging never blocks th
 
 Per leader pose (with the follower pose and the reference of its stamp under `sync_stamps`) it
 draws dmr_bringup.scene and publishes it twice: on DDS as /dmr/markers (MarkerArray, frame
-`world`) with /dmr/tracking_error, and /dmr/path (the plan, once, transient-local), so that the
-recorder keeps them; on the WebSocket as /dmr/scene (foxglove.SceneUpdate) and /tf
-(foxglove.FrameTransforms: world -> leader, world -> follower, leader -> hitch).
+`world`; every `markers_period` of stamp time, 5 Hz by default) with /dmr/tracking_error (every
+pose), and /dmr/path (the plan, once, transient-local), so that the recorder keeps them; on the
+WebSocket as /dmr/scene (foxglove.SceneUpdate, every pose) and /tf (foxglove.FrameTransforms:
+world -> leader, world -> follower, leader -> hitch).
 """
 
 from __future__ import annotations
@@ -69,6 +70,9 @@ class Viewer(DMRNode):
         Param(
             "client_backlog", 256, "messages buffered per client: a slower client loses the oldest, the graph never waits", positive, "> 0"
         ),
+        Param(
+            "markers_period", 0.2, "s of stamp time between two /dmr/markers (RViz, the bag; 0: one per leader pose)", non_negative, ">= 0"
+        ),
         Param("trail_length", 100, "positions in each robot's trail", positive, "> 0"),
         Param("polar_origin", [0.0, 0.0], "the trajectory's polar origin (x, y), m", lambda v: len(v) == 2, "two numbers"),
         Param("sync_stamps", False, "pair each leader pose with the follower pose and reference of its own stamp (lockstep)"),
@@ -107,6 +111,7 @@ class Viewer(DMRNode):
         self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_CHANNEL)
         self.transforms_channel = foxglove.channels.FrameTransformsChannel(TRANSFORMS_CHANNEL)
         self.relayed = 0
+        self._markers_at = None  # stamp (s) of the latest /dmr/markers
         self.channels = {}
         for topic in TOPICS.values():
             schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
@@ -172,8 +177,10 @@ class Viewer(DMRNode):
             t = reference.points[0].transforms[0]
             self.scene.set_reference((t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation)))
         stamp = leader.header.stamp
-        shapes = self.scene.shapes()
-        self.markers_pub.publish(_marker_array_cdr(shapes, stamp))
+        shapes = None
+        if self._markers_due(stamp_seconds(stamp)):
+            shapes = self.scene.shapes()
+            self.markers_pub.publish(_marker_array_cdr(shapes, stamp))
         error = self.scene.tracking_error()
         if error is not None:
             msg = Vector3Stamped()
@@ -182,6 +189,7 @@ class Viewer(DMRNode):
             self.error_pub.publish(msg)
         if not (self.scene_channel.has_sinks() or self.transforms_channel.has_sinks()):
             return  # nobody watches: no Foxglove scene to build
+        shapes = shapes or self.scene.shapes()
         now = self.get_clock().now().nanoseconds
         when = fg.Timestamp(stamp.sec, stamp.nanosec)
         self.scene_channel.log(_scene_update(shapes, when), log_time=now)
@@ -196,6 +204,16 @@ class Viewer(DMRNode):
             for parent, child, x, y, yaw in self.scene.frames()
         ]
         self.transforms_channel.log(fg.FrameTransforms(transforms=transforms), log_time=now)
+
+    def _markers_due(self, t) -> bool:
+        """Every `markers_period` of stamp time (the scene's trails carry what lies between; the
+        markers were a quarter of the viewer's cost in the loop); again at once if time went back
+        (a replay started over)."""
+        last = self._markers_at
+        if last is not None and last <= t < last + self.cfg["markers_period"] - 1e-6:
+            return False
+        self._markers_at = t
+        return True
 
     def diagnostics(self):
         watched = sorted(t for t, n in self._watchers.items() if n > 0)
