@@ -1,6 +1,6 @@
 """Speed of the particle filter: `./dmr bench estimator`; its accuracy and the honesty of its
 covariance (coverage of the 95 % ellipse, NEES) per trial and plant: `./dmr bench estimator
---accuracy ['{PFConfig field: value, ...}' | levers]` (levers: MODEL_MISMATCH_LEVERS); what it
+--accuracy ['{PFConfig field: value, ...}' | levers] [SEEDS]` (levers: MODEL_MISMATCH_LEVERS); what it
 is worth in the closed loop, against ideal and raw measured velocities: `./dmr bench estimator
 --closed-loop [SEEDS]`.
 
@@ -68,13 +68,14 @@ def inputs(steps=22):
 
 
 def main(argv=None):
-    """`--accuracy [YAML]`: the accuracy and honesty table instead (YAML: PFConfig overrides)."""
+    """`--accuracy [YAML [SEEDS]]`: the accuracy and honesty table instead (YAML: PFConfig overrides)."""
     argv = list(argv or [])
     if argv[:1] == ["--accuracy"]:
         import yaml
 
         overrides = argv[1] if len(argv) > 1 else "{}"
-        accuracy(MODEL_MISMATCH_LEVERS if overrides == "levers" else yaml.safe_load(overrides))
+        seeds = int(argv[2]) if len(argv) > 2 else 3
+        accuracy(MODEL_MISMATCH_LEVERS if overrides == "levers" else yaml.safe_load(overrides), seeds)
         return 0
     if argv[:1] == ["--closed-loop"]:
         closed_loop(int(argv[1]) if len(argv) > 1 else 3)
@@ -108,21 +109,48 @@ def main(argv=None):
     return 0
 
 
-def accuracy(estimator_params: dict):
-    """Accuracy and honesty of the estimate on each shipped trial, on the idealised plant, the
-    tune's realistic robot, and that robot with a motor gain spread and the plant's disturbance."""
+def _accuracy_run(job):
+    """One 40 s library run: (v RMSE / measured, w RMSE / measured, 95 % coverage, NEES) or the fold."""
     from dmr_bringup.closed_loop import simulate
-    from dmr_bringup.scenario import PAPER_TRIALS, ROBOTS, load_scenario
+    from dmr_bringup.scenario import ROBOTS, load_scenario
+    from dmr_dynamics.model import JackknifeError
 
-    print(f"estimate against truth after the transient (40 s runs, estimator_params {estimator_params or 'default'}):")
-    print("  plant       trial                v/meas  w/meas  coverage95  NEES   e_rms x+y")
-    for plant_name, plant in ROBOTS.items():
+    plant_name, trial, seed, estimator_params = job
+    scenario = load_scenario(trial).with_(plant=ROBOTS[plant_name], estimator_params=estimator_params, duration=40.0, seed=seed)
+    try:
+        m = simulate(scenario).metrics
+    except JackknifeError:
+        return None
+    est, mea, c = m["estimation_rmse"], m["measurement_rmse"], m["estimate_consistency"]
+    return est["v"] / mea["v"], est["w"] / mea["w"], c["coverage_95"], c["nees"]
+
+
+def accuracy(estimator_params: dict, seeds: int = 3):
+    """Accuracy and honesty of the estimate on each shipped trial, on the idealised plant, the
+    tune's realistic robot, and that robot with a motor gain spread and the plant's disturbance,
+    over `seeds` seeds (one run's coverage scatters by several per cent between seeds: the band
+    90-99 % is judged on their mean). The runs go to a process per core."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from dmr_bringup.scenario import PAPER_TRIALS, ROBOTS
+
+    jobs = [(plant, trial, seed, estimator_params) for plant in ROBOTS for trial in PAPER_TRIALS for seed in range(1, seeds + 1)]
+    with ProcessPoolExecutor() as pool:
+        results = {job[:3]: r for job, r in zip(jobs, pool.map(_accuracy_run, jobs))}
+    print(f"estimate against truth after the transient (40 s runs, {seeds} seeds, estimator_params {estimator_params or 'default'}):")
+    print("  plant       trial                v/meas max  w/meas max  coverage95 mean (min-max)  NEES mean  folded")
+    for plant in ROBOTS:
         for trial in PAPER_TRIALS:
-            m = simulate(load_scenario(trial).with_(plant=plant, estimator_params=estimator_params, duration=40.0)).metrics
-            est, mea, c, e = m["estimation_rmse"], m["measurement_rmse"], m["estimate_consistency"], m["e_rms_steady"]
+            runs = np.array([r for (p, t, _), r in results.items() if (p, t) == (plant, trial) and r is not None]).reshape(-1, 4)
+            folded = seeds - len(runs)
+            if not len(runs):
+                print(f"  {plant:11s} {trial:20s} every run folded")
+                continue
+            v, w, cov, nees = runs.T
+            mark = "" if 0.90 <= cov.mean() <= 0.99 else "  <- outside 90-99 %"
             print(
-                f"  {plant_name:11s} {trial:20s} {est['v'] / mea['v']:6.2f}  {est['w'] / mea['w']:6.2f}  "
-                f"{c['coverage_95']:10.3f}  {c['nees']:5.2f}  {(e['x'] + e['y']) * 100:6.2f} cm"
+                f"  {plant:11s} {trial:20s} {v.max():10.2f}  {w.max():10.2f}  {cov.mean():8.3f} ({cov.min():.3f}-{cov.max():.3f})"
+                f"  {nees.mean():9.2f}  {folded:6d}{mark}"
             )
 
 

@@ -30,25 +30,28 @@ One step (`update`), for I particles at once (numpy, no loop over particles):
    when the effective sample size falls below `ess_threshold` * I; then roughening (jitter of
    `roughening` * spread * I^(-1/2)) against sample impoverishment.
 
-For a robot unlike its model, four levers beyond the paper, off by default and on together in
-`MODEL_MISMATCH_LEVERS`: `pose_likelihood` (above); `delay_walk`, each particle's share of the
-period still under the previous command (an actuation delay, inferred like the bias);
-`adapt_rate`, process noise from the velocity innovations beyond their expected scatter
-(covariance matching), so that a filter whose model is wrong widens instead of claiming a
-certainty it does not have; `min_ess`, likelihood tempering that keeps the effective sample size
-from collapsing when the likelihood is sharper than the prediction deserves (with
-`pose_likelihood` above all); and a faster bias walk (1 mN m per step: a motor gain spread or a
-disturbance torque is a bias the default walk cannot reach in a run). What they do, from `./dmr
-bench estimator --accuracy` (40 s runs, the worst of the three trials; defaults -> the levers):
-w RMSE / measurement 0.32 -> 0.43 on the idealised plant, 0.60 -> 0.46 on the tune's realistic
-robot, 0.94 -> 0.61 with a 10 % motor gain spread and tau_d on top; 95 % coverage 0.90-0.99 ->
-1.00, 0.89-0.99 -> 0.99-1.00, 0.42-0.56 -> 0.95-0.97; v RMSE / measurement at most 0.17
-everywhere. In the library's closed loop on the realistic robots, e_rms with the levers is near
-the loop with ideal velocities (`--closed-loop`), and trial 3 on the realistic robot, seed 1,
-no longer jack-knifes. Not the default because, on in the real-time graph, they folded the
-robots once in three runs at the start (the yaw-rate estimate of the wrong sign within a second,
-under load), and the covariance is wider than it must be where the model is right (NEES 0.6
-against 2).
+For a robot unlike its model, levers beyond the paper, off by default and on together in
+`MODEL_MISMATCH_LEVERS`: `pose_likelihood` (above) with `pose_model_error`, what the model
+misses of the leader's position over one period (`PFConfig.position_std`); `delay_walk`, each
+particle's share of the period still under the previous command (an actuation delay, inferred
+like the bias); `adapt_rate`, process noise from the velocity innovations beyond their expected
+scatter (covariance matching), so that a filter whose model is wrong widens instead of claiming
+a certainty it does not have; and a faster bias walk (1 mN m per step: a motor gain spread or a
+disturbance torque is a bias the default walk cannot reach in a run). `min_ess` (likelihood
+tempering) is there too but no longer among them: it was the earlier levers' answer to a pose
+likelihood as sharp as the mocap, and it widened the covariance where the model is right (the
+95 % ellipse held the truth 99-100 % of the time on the idealised plant); the model-error term
+keeps the filter honest without it. What they do, `./dmr bench estimator --accuracy
+levers 6` (40 s runs, the three trials x six seeds; defaults -> levers, three seeds): the 95 %
+ellipse holds the truth, mean over seeds, on the idealised plant 96-97 % -> 97-99.4 %, on the tune's
+realistic robot 85-98 % (one of three seeds folded on trial 3) -> 97-99 %, with a 10 % motor gain
+spread and tau_d on top 43-55 % (a fold) -> 89-97 %; w RMSE / measurement at most 0.39 -> 0.54,
+0.66 -> 0.55, 1.00 -> 0.66 (the worst is always trial 1, the measurement-noise case, 4 mm and
+0.05 rad of pose noise; 0.17-0.26 on the other two trials); v at most 0.31 everywhere. The trade-off
+left: the faster bias walk is what keeps the harder robot honest on trial 1 (without it 42-65 %)
+and what costs the idealised plant its w there (0.38 without, 0.53 with). Not the default: the
+paper's Algorithm 1 is, its w on trial 1 of the idealised plant is better, and the earlier
+levers once folded the robots at the start of a real-time graph run under load.
 
 Faults of the mocap (beyond the paper; `_gate`, `_repeated`, `_track`): before weighting, each
 body's measured pose is held against the prediction (the innovation gate); a pose outside it (a
@@ -83,7 +86,13 @@ RESAMPLERS = ("systematic", "stratified", "multinomial")
 MAX_SUBSTEPS = 100  # RK4 sub-steps of one propagation at most (1 ms at 10 Hz)
 # PFConfig overrides for a robot unlike its model (see the module docstring): `estimator_params`
 # of a scenario, or the estimator node's parameters
-MODEL_MISMATCH_LEVERS = {"pose_likelihood": True, "min_ess": 0.3, "adapt_rate": 0.05, "delay_walk": 0.02, "bias_walk": 0.001}
+MODEL_MISMATCH_LEVERS = {
+    "pose_likelihood": True,
+    "pose_model_error": 0.006,
+    "adapt_rate": 0.05,
+    "delay_walk": 0.02,
+    "bias_walk": 0.001,
+}
 
 
 @dataclass(frozen=True)
@@ -102,6 +111,7 @@ class PFConfig:
     pose_likelihood: bool = False
     sigma_position: float = 0.002  # m, std of the mocap position (for pose_likelihood)
     sigma_heading: float = 0.01  # rad
+    pose_model_error: float = 0.0  # m, what the model misses of the leader's position over a period (see position_std)
     max_gap: float = 1.0  # s; a longer gap between poses reinitialises the filter
     bias_init: float = 0.005  # N m, spread of each particle's wheel-torque bias at start
     bias_walk: float = 0.0003  # N m per step, random walk of the bias
@@ -138,7 +148,17 @@ class PFConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"estimator.{name} must be a positive number, got {value!r}")
-        for name in ("process_v", "process_w", "roughening", "bias_init", "bias_walk", "min_ess", "adapt_rate", "delay_walk"):
+        for name in (
+            "process_v",
+            "process_w",
+            "roughening",
+            "pose_model_error",
+            "bias_init",
+            "bias_walk",
+            "min_ess",
+            "adapt_rate",
+            "delay_walk",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"estimator.{name} must be a number >= 0, got {value!r}")
@@ -155,6 +175,18 @@ class PFConfig:
         for name in ("pose_likelihood", "innovation_gate", "converge_first", "compiled"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"estimator.{name} must be true or false, got {getattr(self, name)!r}")
+
+    @property
+    def position_std(self) -> float:
+        """std of a predicted leader position against the measured one, m: the mocap's noise and
+        `pose_model_error` (a robot unlike its model moves, over one period, where no particle
+        quite does). Without the second term the pose likelihood takes a period's model error for
+        information: with the other levers, on the harder robot the 95 % ellipse held the truth
+        70-84 % of the time on trial 3 (three seeds), and on the realistic one 50 % once. An
+        additive term, not a factor on the mocap's: trial 1 (4 mm of mocap noise) and trials 2
+        and 3 (1 mm) are honest at the same ~6 mm, and 1.75x the mocap's 1 mm was overconfident
+        (32 % once on the realistic robot; `./dmr bench estimator --accuracy`)."""
+        return math.hypot(self.sigma_position, self.pose_model_error)
 
 
 @dataclass(frozen=True)
@@ -323,7 +355,7 @@ class ParticleFilter:
         # each particle starts from its own draw of the (noisy) mocap pose, so that the spread of the
         # predictions carries the pose noise too, the hitch angle's above all
         jitter = self.rng.standard_normal((4, n)) * np.array(
-            [[cfg.sigma_position], [cfg.sigma_position], [cfg.sigma_heading], [cfg.sigma_heading]]
+            [[cfg.position_std], [cfg.position_std], [cfg.sigma_heading], [cfg.sigma_heading]]
         )
         x1, y1, th1, th2 = np.asarray(pose)[:, None] + jitter
         state = np.stack([*m.q_from_leader_pose(x1, y1, th1, th2), self.z[:, 0], self.z[:, 1]])
@@ -441,7 +473,7 @@ class ParticleFilter:
             return ok
         d = np.where(np.array([seen[0]] * 3 + [seen[1]]), pose - predicted, 0.0)
         d[2:] = wrap_angle(d[2:])
-        k, sp, sh = cfg.gate_sigmas, cfg.sigma_position, cfg.sigma_heading
+        k, sp, sh = cfg.gate_sigmas, cfg.position_std, cfg.sigma_heading
         heading_tol = k * np.sqrt(spread[2:] + sh**2) + cfg.gate_heading
         ok[0] = (
             math.hypot(d[0], d[1]) <= k * math.sqrt(spread[0] + spread[1] + 2 * sp**2) + cfg.gate_position and abs(d[2]) <= heading_tol[0]
@@ -535,7 +567,7 @@ class ParticleFilter:
         if measured is not None:
             logw = logw - 0.5 * (((measured[0] - v) / cfg.sigma_v) ** 2 + ((measured[1] - w) / cfg.sigma_w) ** 2)
         if cfg.pose_likelihood and leader_measured:
-            sp, sh = math.sqrt(2) * cfg.sigma_position, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
+            sp, sh = math.sqrt(2) * cfg.position_std, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
             d = predicted_pose - pose
             # the leader's own pose only: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1 hold whatever
             # the hitch parameters are, while th2 would carry the model's error in h1

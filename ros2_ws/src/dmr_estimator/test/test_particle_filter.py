@@ -247,6 +247,7 @@ def test_config_validation():
         ({"ess_threshold": 1.5}, "ess_threshold"),
         ({"substeps": 0}, "substeps"),
         ({"substeps": 101}, "substeps"),  # beyond MAX_SUBSTEPS, the cap on what the speed asks for
+        ({"pose_model_error": -0.001}, "pose_model_error"),
     ]:
         with pytest.raises(ValueError, match=key):
             PFConfig(**bad)
@@ -269,6 +270,27 @@ def test_on_a_robot_unlike_its_model_the_levers_make_the_filter_accurate_and_hon
     assert m["estimate_consistency"]["coverage_95"] >= 0.90, m["estimate_consistency"]
     if plant == "harder":  # where the default filter claims a certainty it does not have
         assert _filtered("trial2_lane_change", robot)["estimate_consistency"]["coverage_95"] < 0.8
+
+
+@pytest.mark.parametrize(
+    ("plant", "trial"), [("idealised", "trial3_waypoints"), ("harder", "trial2_lane_change"), ("harder", "trial3_waypoints")]
+)
+def test_with_the_levers_the_covariance_is_honest_where_the_model_is_right_and_where_not(plant, trial):
+    """The 95 % ellipse holds the truth 90-99 % of the time: not overconfident on the harder
+    robot, not wider than it must be on the idealised plant (the earlier levers, tempered, held
+    it 100 % there)."""
+    c = _filtered(trial, ROBOTS[plant], **MODEL_MISMATCH_LEVERS)["estimate_consistency"]
+    assert 0.90 <= c["coverage_95"] <= 0.99, c
+
+
+def test_the_pose_likelihood_needs_its_model_error_term():
+    """Without `pose_model_error` the pose likelihood is as sharp as the mocap and takes a
+    period's model error for information: overconfident on the harder robot."""
+    sharp = {**MODEL_MISMATCH_LEVERS, "pose_model_error": 0.0}
+    off = _filtered("trial3_waypoints", ROBOTS["harder"], **sharp)["estimate_consistency"]["coverage_95"]
+    on = _filtered("trial3_waypoints", ROBOTS["harder"], **MODEL_MISMATCH_LEVERS)["estimate_consistency"]["coverage_95"]
+    assert off < 0.88 < on, (off, on)
+    assert PFConfig(sigma_position=0.004, pose_model_error=0.003).position_std == pytest.approx(0.005)
 
 
 def test_on_the_realistic_robot_the_loop_is_near_the_one_with_ideal_velocities():
