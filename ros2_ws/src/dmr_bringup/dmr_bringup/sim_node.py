@@ -148,7 +148,7 @@ class DMRSim(DMRNode):
         if not cfg["lockstep"]:
             self._wall_start = time.monotonic()
             self.create_timer(1.0 / cfg["physics_rate_hz"], self._realtime_step)
-            self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_truth)
+            self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_truth_now)
 
     def _on_frame(self, event):
         if "seq" in event:
@@ -266,6 +266,14 @@ class DMRSim(DMRNode):
             self.get_logger().error(f"t = {t:.2f} s: held for a kill, no word from the launcher within frame_timeout: going on")
 
     # ------------------------------------------------------------------ output
+    def _publish_truth_now(self):
+        """Real time: the plant brought up to the wall clock first, so that the stamp (now) is the
+        time of the state it carries; between physics ticks the state was up to a tick (10 ms)
+        older than its stamp, which at 1 rad/s is 0.01 rad of heading, more than the mocap's own
+        noise that a pose likelihood weighs it with."""
+        self._realtime_step()
+        self._publish_truth()
+
     def _publish_truth(self, t=None):
         stamp = seconds_to_stamp(t) if t is not None else self.get_clock().now().to_msg()
         m = self.plant.model

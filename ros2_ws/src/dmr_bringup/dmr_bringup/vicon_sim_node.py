@@ -16,6 +16,7 @@ import math
 
 from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds
 from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
+from dmr_common.rate import RateSchedule
 from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, LEADER_TWIST, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
@@ -51,7 +52,7 @@ class ViconSim(DMRNode):
         self._start = 0.0 if c["lockstep"] else None  # lockstep: sim time 0 is the start
         self.unseen = 0
         self._pending = {}  # stamp -> {"leader": msg, "follower": msg}
-        self._last = -math.inf
+        self.schedule = RateSchedule(c["rate_hz"])
         self.published = 0
         self.pose_pubs = {"leader": self.publisher(LEADER_POSE), "follower": self.publisher(FOLLOWER_POSE)}
         self.twist_pub = self.publisher(LEADER_TWIST)
@@ -71,9 +72,8 @@ class ViconSim(DMRNode):
             return
         for stale in [s for s in self._pending if s <= t]:
             del self._pending[stale]
-        if t - self._last < 1.0 / self.cfg["rate_hz"] - 1e-6:
+        if not self.schedule.take(t):  # rate_hz on a schedule, as a mocap's frames are
             return
-        self._last = t
         self._measure(entry["leader"], entry["follower"])
 
     def _measure(self, leader: Odometry, follower: Odometry):

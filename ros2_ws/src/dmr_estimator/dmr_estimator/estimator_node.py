@@ -26,6 +26,7 @@ import math
 
 from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds, twist_covariance
 from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
+from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
 from dmr_common.topics import (
     FOLLOWER_POSE,
@@ -70,7 +71,7 @@ class EstimatorNode(DMRNode):
         stale = cfg["stale_timeout"]
         # the voltage applied since the previous step: in real time the latest, whatever its age
         self.sync = StampSync("leader", same, ("voltage",), exact=cfg["sync_stamps"], timeouts={"follower": stale, "twist": stale})
-        self._last_step = None
+        self.schedule = RateSchedule(cfg["rate_hz"])  # a 100 Hz mocap stepped at rate_hz
         self.published = 0
         self.poses_pub = self.publisher(TRACKED_POSES)
         self.pub = self.publisher(VELOCITY_ESTIMATE)
@@ -86,7 +87,7 @@ class EstimatorNode(DMRNode):
             return
         for step in self.sync.add(name, stamp_seconds(msg.header.stamp), msg):
             t = step.stamp
-            if self._last_step is not None and t - self._last_step < 1.0 / self.cfg["rate_hz"] - 1e-6:
+            if not self.schedule.take(t):
                 continue
             self._step(t, step.trigger, step.inputs["follower"], step.inputs.get("twist"), _voltage(step.inputs["voltage"]))
 
@@ -97,7 +98,6 @@ class EstimatorNode(DMRNode):
         if measured is not None and not all(math.isfinite(x) for x in measured):
             measured = None  # unseen with its body (vicon_sim's NaN in lockstep)
         est = self.filter.update(t, (x1, y1, th1, th2), voltage, measured)
-        self._last_step = t
         if not est.accepted:
             self.get_logger().warn(f"input rejected: {est.reason}", throttle_duration_sec=2.0)
         elif not est.tracking:
