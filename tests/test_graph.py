@@ -131,10 +131,14 @@ def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
     messages = load(bags[0])
     planned, started = messages["/dmr/trajectory"][0][0], messages["/dmr/reference"][0][0]
     assert 0 < started - planned < 30.0  # stamped when planned (before the reference starts), on the run's clock
-    times = np.array([t for t, _ in load(bags[0])["/dmr/wheel_voltage_cmd"]])
-    times = times[times > times[-1] - 4.0]  # the last 4 s
-    rate = (len(times) - 1) / (times[-1] - times[0])
-    assert 9.0 <= rate <= 11.0, rate
+    rates = {}
+    for topic in ("/vrpn_mocap/leader/pose", "/dmr/velocity_estimate", "/dmr/wheel_voltage_cmd"):
+        times = np.array([t for t, _ in messages[topic]])
+        times = times[times > times[-1] - 4.0]  # the last 4 s
+        rates[topic] = (len(times) - 1) / (times[-1] - times[0])
+    # 10 Hz, not 9.2 (the mocap timing each period from the frame it took) nor 5 (the estimator
+    # stepping on every other pose of a 10 Hz stream with jitter)
+    assert all(9.8 <= r <= 10.2 for r in rates.values()), rates
 
 
 def test_a_composed_real_time_run_starts_on_the_wall_clock_of_its_start(tmp_path):
