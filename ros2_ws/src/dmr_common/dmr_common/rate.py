@@ -5,16 +5,19 @@ estimator's `rate_hz`: the first stamp from each due time on is taken, and the n
 period after the previous *due time*, not after the stamp taken. Timing a period from the stamp
 taken loses a frame whenever one comes a little early: stamps that jitter by a millisecond around
 a 10 ms grid gave 9.2 Hz instead of 10 in real time (a frame 1 ms early waited for the next), and
-poses at 10 Hz with jitter into a 10 Hz limit were taken every other one. A twentieth of a period
-of tolerance keeps an early frame; a stamp more than two periods before the schedule (time went
-back: a replay started over) starts it again there.
+poses at 10 Hz with jitter into a 10 Hz limit were taken every other one. A quarter of a period
+of tolerance keeps an early frame: the mocap's own picks from a 100 Hz truth may come up to
+its tolerance plus the truth's jitter early on the estimator's schedule (with a twentieth of a
+period, the estimator skipped 1 of 414 poses in a real-time run; none with a quarter). A stamp
+more than two periods before the schedule (time went back: a replay started over) starts it
+again there.
 """
 
 from __future__ import annotations
 
 import math
 
-TOLERANCE = 0.05  # of a period: how early a stamp may come and still be the one due
+TOLERANCE = 0.25  # of a period: how early a stamp may come and still be the one due
 
 
 class RateSchedule:

@@ -23,7 +23,7 @@ class Topic:
     name: str
     type: str  # pkg/msg/Type
     latched: bool = False  # transient-local: a late subscriber still gets the last message
-    periodic: bool = True  # once per control period in a lockstep run (else once, or at 1 Hz)
+    periodic: bool = True  # once per control period in a lockstep run (else once, at 1 Hz, or as the markers)
     depth: int = 20
 
     @property
@@ -61,7 +61,7 @@ CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", periodic=False, depth=10)
 # the viewer's scene for RViz and bags (dmr_bringup.scene), and the tracking error it plots:
 # x = x1 - x_d, y = y1 - y_d (m), z = theta1 - theta_d (rad), as ./dmr report
-MARKERS = Topic("/dmr/markers", "visualization_msgs/msg/MarkerArray")
+MARKERS = Topic("/dmr/markers", "visualization_msgs/msg/MarkerArray", periodic=False)  # every viewer markers_period
 PATH = Topic("/dmr/path", "nav_msgs/msg/Path", latched=True, periodic=False)
 TRACKING_ERROR = Topic("/dmr/tracking_error", "geometry_msgs/msg/Vector3Stamped")
 START = Topic("/dmr/start", "std_msgs/msg/Empty", latched=True, periodic=False)

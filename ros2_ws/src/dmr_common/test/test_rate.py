@@ -18,7 +18,7 @@ def test_a_jittered_100_hz_stream_gives_10_hz():
     stamps = np.arange(0, 60, 0.01) + rng.uniform(-0.002, 0.002, 6000)
     taken = _taken(stamps)
     assert abs(len(taken) - 600) <= 1
-    assert np.all(np.abs(np.diff(taken) - 0.1) <= 0.015)
+    assert np.all(np.abs(np.diff(taken)[1:] - 0.1) <= 0.015)  # the first: up to a quarter period early
     last, old = -np.inf, 0
     for t in stamps:  # the rule it replaces, for the record of why
         if t - last >= 0.1 - 1e-6:
@@ -27,9 +27,13 @@ def test_a_jittered_100_hz_stream_gives_10_hz():
 
 
 def test_a_10_hz_stream_with_jitter_is_taken_whole():
-    """Poses at 10 Hz with jitter into a 10 Hz limit (the estimator's): every one, not every other."""
+    """Poses at 10 Hz into a 10 Hz limit (the estimator's), their stamps the mocap's picks from a
+    jittered 100 Hz truth, or stamps 15 ms early or late: every one."""
     rng = np.random.default_rng(1)
-    stamps = np.arange(0, 20, 0.1) + rng.uniform(-0.003, 0.003, 200)
+    truth = np.arange(0, 60, 0.01) + rng.uniform(-0.002, 0.002, 6000)
+    poses = _taken(truth)
+    assert len(_taken(poses)) == len(poses)
+    stamps = np.arange(0, 20, 0.1) + rng.uniform(-0.015, 0.015, 200)
     assert len(_taken(stamps)) == 200
 
 
@@ -39,8 +43,8 @@ def test_lockstep_stamps_and_slower_streams_are_taken_whole():
 
 
 def test_a_faster_stream_is_thinned_and_a_gap_restarts_the_schedule():
-    taken = _taken(np.arange(0, 1, 0.02))  # 50 Hz
-    assert len(taken) == 10
+    taken = _taken(np.arange(0, 10, 0.02))  # 50 Hz
+    assert abs(len(taken) - 100) <= 1 and np.all(np.diff(taken) >= 0.075)
     schedule = RateSchedule(10.0)
     assert schedule.take(0.0) and not schedule.take(0.05)
     assert schedule.take(5.0) and not schedule.take(5.05) and schedule.take(5.1)  # after a gap: from there
