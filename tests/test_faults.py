@@ -133,9 +133,9 @@ def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(f
     back = window(s, LONG[0] + LONG[1], 20.0)
     assert np.all(u[back][-5:] > 0), u[back]
     t, steps = voltage_steps(s)
-    assert steps[(t >= LONG[0] + LONG[1]) & (t < CONTROLLER_KILLED)].max() <= ordinary_step(
-        series(fast_runs[0][1])
-    )  # no jump at the resume
+    # no jump at the resume: from 0 V to the law's command at once would be a step of several volts;
+    # ramped, the steps are those of ordinary tracking (within a quarter: the catch-up is tracking too)
+    assert steps[(t >= LONG[0] + LONG[1]) & (t < CONTROLLER_KILLED)].max() <= 1.25 * ordinary_step(series(fast_runs[0][1]))
 
 
 RECORDER_KILLED = 18.0  # 4 s before the bridge (under load a respawned recorder's readers matched some writers 2-4 s late)

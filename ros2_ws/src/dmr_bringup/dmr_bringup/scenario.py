@@ -67,7 +67,15 @@ PAPER_TRIALS = ("trial1_sinusoid", "trial2_lane_change", "trial3_waypoints")
 # `plant:` of a robot unlike its model, as real robots are (the tuner's and the tests' second plant)
 REALISTIC_ROBOT = {"coulomb_friction": 0.006, "motor_deadband": 0.5, "actuation_delay": 0.05, "m2": 0.8}
 HARDER_ROBOT = {**REALISTIC_ROBOT, "motor_gain_spread": 0.1, "tau_d": 0.002}  # and motors 10 % apart, a disturbance torque
-ROBOTS = {"idealised": {}, "realistic": REALISTIC_ROBOT, "harder": HARDER_ROBOT}  # plants the estimator is measured on
+# the realistic robot as the real-time graph drives it: its command takes effect 20-30 ms (the
+# graph's pose-to-frame latency) after the library loop's would, on top of the robot's own 50 ms
+LINKED_ROBOT = {**REALISTIC_ROBOT, "actuation_delay": 0.075}
+ROBOTS = {
+    "idealised": {},
+    "realistic": REALISTIC_ROBOT,
+    "harder": HARDER_ROBOT,
+    "realistic+link": LINKED_ROBOT,
+}  # plants the estimator is measured on
 
 
 @dataclass(frozen=True)

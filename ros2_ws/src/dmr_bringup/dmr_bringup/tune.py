@@ -21,7 +21,7 @@ from scipy.optimize import differential_evolution
 
 from .closed_loop import simulate
 from .cluster import dask_client, ordered_map
-from .scenario import PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
+from .scenario import LINKED_ROBOT, PAPER_TRIALS, REALISTIC_ROBOT, load_scenario
 
 BOUNDS = [(0.5, 5.0), (0.5, 6.0), (1.0, 10.0), (1.0, 8.0), (2.0, 60.0)]  # lambda1, kappa1, lambda3, kappa2, gamma
 
@@ -31,7 +31,7 @@ def cost(x, controller="robust", duration=30.0):
     params = {"lambdas": (l1, 0.2, l3, 0.2), "kappa": (k1, k2), "gamma": gamma}
     total, n = 0.0, 0
     for name in PAPER_TRIALS:
-        for plant in ({}, REALISTIC_ROBOT):
+        for plant in ({}, REALISTIC_ROBOT, LINKED_ROBOT):  # the last: the real-time graph's latency too
             scenario = load_scenario(name).with_(controller=controller, controller_params=params, duration=duration, plant=plant)
             try:
                 m = simulate(scenario).metrics

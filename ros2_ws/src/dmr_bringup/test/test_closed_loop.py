@@ -8,7 +8,16 @@ import numpy as np
 import pytest
 
 from dmr_bringup.closed_loop import simulate
-from dmr_bringup.scenario import PAPER_TRIALS, REALISTIC_ROBOT, MocapNoise, Offset, load_scenario, parse_scenario, shipped_scenarios
+from dmr_bringup.scenario import (
+    LINKED_ROBOT,
+    PAPER_TRIALS,
+    REALISTIC_ROBOT,
+    MocapNoise,
+    Offset,
+    load_scenario,
+    parse_scenario,
+    shipped_scenarios,
+)
 from dmr_dynamics.model import JackknifeError
 
 
@@ -56,6 +65,19 @@ def test_robust_clearly_better_on_a_robot_unlike_its_model(name):
 def test_robust_beats_the_baselines_in_the_papers_setting(name):
     errors = {c: position_error(run(name, controller=c)) for c in ("robust", "pid", "pd", "lyapunov")}
     assert errors["robust"] < min(errors[c] for c in ("pid", "pd", "lyapunov")), errors
+
+
+@pytest.mark.parametrize("name", ["trial1_sinusoid", "trial3_waypoints"])
+def test_the_yaw_loop_keeps_its_margin_against_the_graphs_latency(name):
+    """The realistic robot at 75 ms of actuation delay (its own 50 ms and the real-time graph's
+    pose-to-frame latency), fed the true velocities: no yaw limit cycle. With the tune's kappa2
+    (5.5) the leader's yaw rate swung +-1 rad/s at ~2 Hz here (w std 1.2-1.3 rad/s against
+    0.07-0.30 at 50 ms), in the library as in the real-time graph."""
+    calm = run(name, plant=LINKED_ROBOT, estimator="ideal", duration=40.0)
+    w = calm.series["w1"][calm.series["t"] > 10.0]
+    assert np.std(w) < 0.5, np.std(w)
+    tuned = run(name, plant=LINKED_ROBOT, estimator="ideal", duration=40.0, controller_params={"kappa": (3.3, 5.5)})
+    assert np.std(tuned.series["w1"][tuned.series["t"] > 10.0]) > 0.8
 
 
 def test_table_ii_gains_are_unstable_at_10_hz():

@@ -70,9 +70,13 @@ COUPLINGS = ("signed", "paper")
 @dataclass(frozen=True)
 class SMCConfig:
     # tuned for 10 Hz and +-5 V by `./dmr tune` (differential evolution, idealised and realistic
-    # plants, shipped trials; cost 0.78 cm against 0.99 cm for the hand-tuned (2, 2, 6, 5, 30)), rounded
+    # plants, shipped trials; cost 0.78 cm against 0.99 cm for the hand-tuned (2, 2, 6, 5, 30)), rounded;
+    # then kappa2 5.5 -> 3.0 by hand: the tune's plants had 50 ms of actuation delay, the real-time
+    # graph adds its 20-30 ms of pose-to-frame latency, and at 75 ms the tuned yaw channel fell into
+    # a ~2 Hz limit cycle even fed the true velocities (w std 1.26 rad/s; 0.31 with 3.0). On the
+    # plants of the tune e_rms is within 0.1 cm of before (README, "The controller")
     lambdas: tuple = (3.5, 0.2, 6.0, 0.2)  # lambda1..lambda4
-    kappa: tuple = (3.3, 5.5)
+    kappa: tuple = (3.3, 3.0)
     zeta: tuple = (0.05, 0.1)
     gamma: float = 34.0  # rad/(s m) with the signed coupling; Table II's 400 with the printed one
     coupling: str = "signed"

@@ -127,9 +127,10 @@ def _accuracy_run(job):
 
 def accuracy(estimator_params: dict, seeds: int = 3):
     """Accuracy and honesty of the estimate on each shipped trial, on the idealised plant, the
-    tune's realistic robot, and that robot with a motor gain spread and the plant's disturbance,
-    over `seeds` seeds (one run's coverage scatters by several per cent between seeds: the band
-    90-99 % is judged on their mean). The runs go to a process per core."""
+    tune's realistic robot, that robot with a motor gain spread and the plant's disturbance, and
+    the realistic robot with the real-time graph's latency (ROBOTS), over `seeds` seeds (one
+    run's coverage scatters by several per cent between seeds: the band 90-99 % is judged on
+    their mean). The runs go to a process per core."""
     from concurrent.futures import ProcessPoolExecutor
 
     from dmr_bringup.scenario import PAPER_TRIALS, ROBOTS
@@ -138,18 +139,18 @@ def accuracy(estimator_params: dict, seeds: int = 3):
     with ProcessPoolExecutor() as pool:
         results = {job[:3]: r for job, r in zip(jobs, pool.map(_accuracy_run, jobs))}
     print(f"estimate against truth after the transient (40 s runs, {seeds} seeds, estimator_params {estimator_params or 'default'}):")
-    print("  plant       trial                v/meas max  w/meas max  coverage95 mean (min-max)  NEES mean  folded")
+    print("  plant          trial                v/meas max  w/meas max  coverage95 mean (min-max)  NEES mean  folded")
     for plant in ROBOTS:
         for trial in PAPER_TRIALS:
             runs = np.array([r for (p, t, _), r in results.items() if (p, t) == (plant, trial) and r is not None]).reshape(-1, 4)
             folded = seeds - len(runs)
             if not len(runs):
-                print(f"  {plant:11s} {trial:20s} every run folded")
+                print(f"  {plant:14s} {trial:20s} every run folded")
                 continue
             v, w, cov, nees = runs.T
             mark = "" if 0.90 <= cov.mean() <= 0.99 else "  <- outside 90-99 %"
             print(
-                f"  {plant:11s} {trial:20s} {v.max():10.2f}  {w.max():10.2f}  {cov.mean():8.3f} ({cov.min():.3f}-{cov.max():.3f})"
+                f"  {plant:14s} {trial:20s} {v.max():10.2f}  {w.max():10.2f}  {cov.mean():8.3f} ({cov.min():.3f}-{cov.max():.3f})"
                 f"  {nees.mean():9.2f}  {folded:6d}{mark}"
             )
 
@@ -169,7 +170,7 @@ def closed_loop(seeds: int):
         "measured": ("measured", {}),
     }
     print(f"e_rms x+y (cm) / theta (rad) after the transient, mean of {seeds} seeds ('!n': n runs jack-knifed):")
-    print(f"  {'plant':10s} {'trial':19s}" + "".join(f"{e:>22s}" for e in estimators))
+    print(f"  {'plant':14s} {'trial':19s}" + "".join(f"{e:>22s}" for e in estimators))
     for plant_name, plant in ROBOTS.items():
         for trial in PAPER_TRIALS:
             cells = []
@@ -184,7 +185,7 @@ def closed_loop(seeds: int):
                         folded += 1
                 xy, th = np.mean(ok, axis=0) if ok else (np.nan, np.nan)
                 cells.append(f"{xy * 100:6.2f} / {th:5.3f}" + (f" !{folded}" if folded else "   "))
-            print(f"  {plant_name:10s} {trial:19s}" + "".join(f"{c:>22s}" for c in cells))
+            print(f"  {plant_name:14s} {trial:19s}" + "".join(f"{c:>22s}" for c in cells))
 
 
 if __name__ == "__main__":

@@ -51,9 +51,10 @@ spread and tau_d on top 43-55 % (a fold) -> 89-97 %; w RMSE / measurement at mos
 left: the faster bias walk is what keeps the harder robot honest on trial 1 (without it 42-65 %)
 and what costs the idealised plant its w there (0.38 without, 0.53 with). Not the default: the
 paper's Algorithm 1 is, its w on trial 1 of the idealised plant is better, and in the real-time
-graph (where the command reaches the robot 20-50 ms after the pose it answers; lockstep has no
-such latency) `delay_walk` puts the loop into a ~2 Hz yaw limit cycle on the realistic robot
-(README, "The velocity estimator").
+graph (where the command reaches the robot 20-30 ms later than in lockstep) the loop on the
+realistic robot falls into a ~2 Hz yaw limit cycle with them: the controller's own margin
+against delay (fed the true velocities at 75 ms of actuation delay it limit-cycles too), which
+the default filter's lag happens to cover (README, "The velocity estimator").
 
 Faults of the mocap (beyond the paper; `_gate`, `_repeated`, `_track`): before weighting, each
 body's measured pose is held against the prediction (the innovation gate); a pose outside it (a

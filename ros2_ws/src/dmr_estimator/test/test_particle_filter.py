@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dmr_bringup.closed_loop import simulate
-from dmr_bringup.scenario import REALISTIC_ROBOT, ROBOTS, load_scenario
+from dmr_bringup.scenario import LINKED_ROBOT, ROBOTS, load_scenario
 from dmr_dynamics.model import DMRParams
 from dmr_dynamics.plant import Plant
 from dmr_estimator.particle_filter import MODEL_MISMATCH_LEVERS, RESAMPLERS, ParticleFilter, PFConfig
@@ -42,7 +42,9 @@ def test_the_filter_pays_in_the_closed_loop(name, controller):
 
 @pytest.mark.parametrize("name", ["trial1_sinusoid", "trial2_lane_change"])
 def test_covariance_is_honest(name):
-    assert 0.80 <= coverage(simulate(load_scenario(name))) <= 0.999
+    """Over three seeds: one run's coverage scatters by several per cent between seeds."""
+    mean = np.mean([coverage(simulate(load_scenario(name).with_(seed=seed))) for seed in (1, 2, 3)])
+    assert 0.80 <= mean <= 0.995, mean
 
 
 def drive(pf, plant, steps, rng, start=0, measured=True, voltage=(1.2, 1.0), corrupt=None):
@@ -273,14 +275,22 @@ def test_on_a_robot_unlike_its_model_the_levers_make_the_filter_accurate_and_hon
 
 
 @pytest.mark.parametrize(
-    ("plant", "trial"), [("idealised", "trial3_waypoints"), ("harder", "trial2_lane_change"), ("harder", "trial3_waypoints")]
+    ("plant", "trial"),
+    [
+        ("idealised", "trial3_waypoints"),
+        ("harder", "trial2_lane_change"),
+        ("harder", "trial3_waypoints"),
+        ("realistic+link", "trial1_sinusoid"),
+    ],
 )
 def test_with_the_levers_the_covariance_is_honest_where_the_model_is_right_and_where_not(plant, trial):
-    """The 95 % ellipse holds the truth 90-99 % of the time: not overconfident on the harder
-    robot, not wider than it must be on the idealised plant (the earlier levers, tempered, held
-    it 100 % there)."""
-    c = _filtered(trial, ROBOTS[plant], **MODEL_MISMATCH_LEVERS)["estimate_consistency"]
-    assert 0.90 <= c["coverage_95"] <= 0.99, c
+    """The 95 % ellipse holds the truth 90-99 % of the time, mean of three seeds (one run's
+    coverage scatters by several per cent): not overconfident on the harder robot nor at the
+    graph's latency, not wider than it must be on the idealised plant (the earlier levers,
+    tempered, held it 100 % there)."""
+    scenario = load_scenario(trial).with_(plant=ROBOTS[plant], estimator_params=MODEL_MISMATCH_LEVERS, duration=40.0)
+    mean = np.mean([simulate(scenario.with_(seed=seed)).metrics["estimate_consistency"]["coverage_95"] for seed in (1, 2, 3)])
+    assert 0.90 <= mean <= 0.99, mean
 
 
 def test_the_pose_likelihood_needs_its_model_error_term():
@@ -293,12 +303,13 @@ def test_the_pose_likelihood_needs_its_model_error_term():
     assert PFConfig(sigma_position=0.004, pose_model_error=0.003).position_std == pytest.approx(0.005)
 
 
-def test_on_the_realistic_robot_the_loop_is_near_the_one_with_ideal_velocities():
+def test_at_the_graphs_latency_the_loop_is_near_the_one_with_ideal_velocities():
     """With the levers, e_rms with the filter closer to the loop that knows the velocities than to
-    the loop fed the raw measured ones; on this seed the default filter folds the robots."""
+    the loop fed the raw measured ones; on this seed, at the graph's latency, the default filter
+    folds the robots."""
     from dmr_dynamics.model import JackknifeError
 
-    scenario = load_scenario("trial3_waypoints").with_(plant=REALISTIC_ROBOT, seed=1)
+    scenario = load_scenario("trial3_waypoints").with_(plant=LINKED_ROBOT, seed=1)
     levers = scenario.with_(estimator_params=MODEL_MISMATCH_LEVERS)
     e = {est: simulate(levers.with_(estimator=est)).metrics["e_rms_steady"] for est in ("ideal", "measured", "particle_filter")}
     xy = {est: m["x"] + m["y"] for est, m in e.items()}
@@ -309,7 +320,7 @@ def test_on_the_realistic_robot_the_loop_is_near_the_one_with_ideal_velocities()
 
 
 def test_inferring_the_actuation_delay_recovers_the_yaw_rate():
-    delayed = {"actuation_delay": 0.05}
+    delayed = {"actuation_delay": 0.075}  # the realistic robot's, and the real-time graph's latency
     off, on = _filtered("trial1_sinusoid", delayed), _filtered("trial1_sinusoid", delayed, delay_walk=0.02)
     ratio = {m: r["estimation_rmse"]["w"] / r["measurement_rmse"]["w"] for m, r in (("off", off), ("on", on))}
     assert ratio["on"] < 0.8 * ratio["off"] and ratio["on"] < 0.5, ratio
