@@ -41,20 +41,13 @@ disturbance torque is a bias the default walk cannot reach in a run). `min_ess` 
 tempering) is there too but no longer among them: it was the earlier levers' answer to a pose
 likelihood as sharp as the mocap, and it widened the covariance where the model is right (the
 95 % ellipse held the truth 99-100 % of the time on the idealised plant); the model-error term
-keeps the filter honest without it. What they do, `./dmr bench estimator --accuracy
-levers 6` (40 s runs, the three trials x six seeds; defaults -> levers, three seeds): the 95 %
-ellipse holds the truth, mean over seeds, on the idealised plant 96-97 % -> 97-99.4 %, on the tune's
-realistic robot 85-98 % (one of three seeds folded on trial 3) -> 97-99 %, with a 10 % motor gain
-spread and tau_d on top 43-55 % (a fold) -> 89-97 %; w RMSE / measurement at most 0.39 -> 0.54,
-0.66 -> 0.55, 1.00 -> 0.66 (the worst is always trial 1, the measurement-noise case, 4 mm and
-0.05 rad of pose noise; 0.17-0.26 on the other two trials); v at most 0.31 everywhere. The trade-off
+keeps the filter honest without it. What they do, per plant and trial over seeds: `./dmr bench
+estimator --accuracy levers 6`, and the table in README ("The velocity estimator"). The trade-off
 left: the faster bias walk is what keeps the harder robot honest on trial 1 (without it 42-65 %)
 and what costs the idealised plant its w there (0.38 without, 0.53 with). Not the default: the
-paper's Algorithm 1 is, its w on trial 1 of the idealised plant is better, and in the real-time
-graph (where the command reaches the robot 20-30 ms later than in lockstep) the loop on the
-realistic robot falls into a ~2 Hz yaw limit cycle with them: the controller's own margin
-against delay (fed the true velocities at 75 ms of actuation delay it limit-cycles too), which
-the default filter's lag happens to cover (README, "The velocity estimator").
+paper's Algorithm 1 is, and its w on trial 1 of the idealised plant is better. (In the real-time
+graph they first put the loop on the realistic robot into a ~2 Hz yaw limit cycle: the
+controller's margin against the graph's latency, since widened; README, "The controller".)
 
 Faults of the mocap (beyond the paper; `_gate`, `_repeated`, `_track`): before weighting, each
 body's measured pose is held against the prediction (the innovation gate); a pose outside it (a
