@@ -28,6 +28,7 @@ import foxglove
 import numpy as np
 from dmr_common.conversions import pose_tuple, quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
 from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, non_negative, positive, status
+from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
 from dmr_common.topics import (
     FOLLOWER_POSE,
@@ -111,7 +112,8 @@ class Viewer(DMRNode):
         self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_CHANNEL)
         self.transforms_channel = foxglove.channels.FrameTransformsChannel(TRANSFORMS_CHANNEL)
         self.relayed = 0
-        self._markers_at = None  # stamp (s) of the latest /dmr/markers
+        period = cfg["markers_period"]
+        self._markers = RateSchedule(1.0 / period) if period > 0 else None  # None: every pose
         self.channels = {}
         for topic in TOPICS.values():
             schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
@@ -178,7 +180,9 @@ class Viewer(DMRNode):
             self.scene.set_reference((t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation)))
         stamp = leader.header.stamp
         shapes = None
-        if self._markers_due(stamp_seconds(stamp)):
+        # every markers_period of stamp time (the trails carry what lies between; the markers were
+        # a quarter of the viewer's cost in the loop)
+        if self._markers is None or self._markers.take(stamp_seconds(stamp)):
             shapes = self.scene.shapes()
             self.markers_pub.publish(_marker_array_cdr(shapes, stamp))
         error = self.scene.tracking_error()
@@ -204,16 +208,6 @@ class Viewer(DMRNode):
             for parent, child, x, y, yaw in self.scene.frames()
         ]
         self.transforms_channel.log(fg.FrameTransforms(transforms=transforms), log_time=now)
-
-    def _markers_due(self, t) -> bool:
-        """Every `markers_period` of stamp time (the scene's trails carry what lies between; the
-        markers were a quarter of the viewer's cost in the loop); again at once if time went back
-        (a replay started over)."""
-        last = self._markers_at
-        if last is not None and last <= t < last + self.cfg["markers_period"] - 1e-6:
-            return False
-        self._markers_at = t
-        return True
 
     def diagnostics(self):
         watched = sorted(t for t, n in self._watchers.items() if n > 0)
