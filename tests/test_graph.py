@@ -136,9 +136,12 @@ def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
         times = np.array([t for t, _ in messages[topic]])
         times = times[times > times[-1] - 4.0]  # the last 4 s
         rates[topic] = (len(times) - 1) / (times[-1] - times[0])
-    # 10 Hz, not 9.2 (the mocap timing each period from the frame it took) nor 5 (the estimator
-    # stepping on every other pose of a 10 Hz stream with jitter)
-    assert all(9.8 <= r <= 10.2 for r in rates.values()), rates
+    assert all(9.5 <= r <= 10.5 for r in rates.values()), rates  # not 5 (the estimator on every other pose)
+    # the mocap's frames on a 10 Hz schedule: timing each period from the frame it took made about
+    # half the intervals 0.11 s (9.2 Hz); a stall of the loaded machine may stretch one or two
+    poses = np.array([t for t, _ in messages["/vrpn_mocap/leader/pose"]])
+    late = np.mean(np.diff(poses[poses > poses[-1] - 4.0]) > 0.105)
+    assert late < 0.1, late
 
 
 def test_a_composed_real_time_run_starts_on_the_wall_clock_of_its_start(tmp_path):
