@@ -131,16 +131,15 @@ def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
     messages = load(bags[0])
     planned, started = messages["/dmr/trajectory"][0][0], messages["/dmr/reference"][0][0]
     assert 0 < started - planned < 30.0  # stamped when planned (before the reference starts), on the run's clock
-    rates = {}
+    last = {}  # stamps of the last 4 s per topic
     for topic in ("/vrpn_mocap/leader/pose", "/dmr/velocity_estimate", "/dmr/wheel_voltage_cmd"):
         times = np.array([t for t, _ in messages[topic]])
-        times = times[times > times[-1] - 4.0]  # the last 4 s
-        rates[topic] = (len(times) - 1) / (times[-1] - times[0])
+        last[topic] = times[times > times[-1] - 4.0]
+    rates = {topic: (len(times) - 1) / (times[-1] - times[0]) for topic, times in last.items()}
     assert all(9.5 <= r <= 10.5 for r in rates.values()), rates  # not 5 (the estimator on every other pose)
     # the mocap's frames on a 10 Hz schedule: timing each period from the frame it took made about
     # half the intervals 0.11 s (9.2 Hz); a stall of the loaded machine may stretch one or two
-    poses = np.array([t for t, _ in messages["/vrpn_mocap/leader/pose"]])
-    late = np.mean(np.diff(poses[poses > poses[-1] - 4.0]) > 0.105)
+    late = np.mean(np.diff(last["/vrpn_mocap/leader/pose"]) > 0.105)
     assert late < 0.1, late
 
 

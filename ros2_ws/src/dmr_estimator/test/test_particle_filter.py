@@ -257,10 +257,13 @@ def test_config_validation():
 
 # The levers for a robot unlike its model (off by default, MODEL_MISMATCH_LEVERS turns them on;
 # `./dmr bench estimator --accuracy` prints what they do on the shipped trials).
-def _filtered(trial, plant, **params):
+def _filtered(trial, plant, seed=None, **params):
+    """A 40 s library run's metrics on `plant` with these PFConfig overrides (the trial's own seed
+    unless `seed`)."""
     from dmr_bringup.closed_loop import simulate as sim
 
-    return sim(load_scenario(trial).with_(plant=plant, estimator_params=params, duration=40.0)).metrics
+    scenario = load_scenario(trial).with_(plant=plant, estimator_params=params, duration=40.0)
+    return sim(scenario if seed is None else scenario.with_(seed=seed)).metrics
 
 
 @pytest.mark.parametrize("plant", ["realistic", "harder"])
@@ -288,8 +291,8 @@ def test_with_the_levers_the_covariance_is_honest_where_the_model_is_right_and_w
     coverage scatters by several per cent): not overconfident on the harder robot nor at the
     graph's latency, not wider than it must be on the idealised plant (the earlier levers,
     tempered, held it 100 % there)."""
-    scenario = load_scenario(trial).with_(plant=ROBOTS[plant], estimator_params=MODEL_MISMATCH_LEVERS, duration=40.0)
-    mean = np.mean([simulate(scenario.with_(seed=seed)).metrics["estimate_consistency"]["coverage_95"] for seed in (1, 2, 3)])
+    runs = [_filtered(trial, ROBOTS[plant], seed, **MODEL_MISMATCH_LEVERS) for seed in (1, 2, 3)]
+    mean = np.mean([m["estimate_consistency"]["coverage_95"] for m in runs])
     assert 0.90 <= mean <= 0.99, mean
 
 
