@@ -131,6 +131,13 @@ def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
     messages = load(bags[0])
     planned, started = messages["/dmr/trajectory"][0][0], messages["/dmr/reference"][0][0]
     assert 0 < started - planned < 30.0  # stamped when planned (before the reference starts), on the run's clock
+    # the first period after the start commands the robot: the planner's first sample goes out at
+    # /dmr/start (it waited for its timer's next tick, after its first log line, and the pose
+    # before that got 0 V: 3 runs of 3)
+    stamp, ref = messages["/dmr/reference"][0]
+    plan_start = stamp - (ref.points[0].time_from_start.sec + ref.points[0].time_from_start.nanosec * 1e-9)
+    first = next(m for t, m in messages["/dmr/wheel_voltage_cmd"] if t >= plan_start)
+    assert max(abs(u) for u in first.effort) > 0.5, first.effort
     last = {}  # stamps of the last 4 s per topic
     for topic in ("/vrpn_mocap/leader/pose", "/dmr/velocity_estimate", "/dmr/wheel_voltage_cmd"):
         times = np.array([t for t, _ in messages[topic]])

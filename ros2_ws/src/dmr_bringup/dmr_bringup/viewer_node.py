@@ -9,7 +9,8 @@ to what the scene needs (SCENE_INPUTS) and to the rest only while a client subsc
 (as foxglove_bridge does: no client, no cost). A slow or stalled client loses its oldest messages
 beyond `client_backlog` (the SDK drops for that client); logging never blocks the graph.
 
-Per leader pose (with the follower pose and the reference of its stamp under `sync_stamps`) it
+Per leader pose (with the follower pose and the reference of its stamp under `sync_stamps`; in
+real time the newest ones, the reference carried to the pose's stamp as the controller does) it
 draws dmr_bringup.scene and publishes it twice: on DDS as /dmr/markers (MarkerArray, frame
 `world`; every `markers_period` of stamp time, 5 Hz by default) with /dmr/tracking_error (every
 pose), and /dmr/path (the plan, once, transient-local), so that the recorder keeps them; on the
@@ -26,7 +27,7 @@ from collections import Counter
 
 import foxglove
 import numpy as np
-from dmr_common.conversions import pose_tuple, quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
+from dmr_common.conversions import pose_tuple, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
 from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
@@ -47,6 +48,8 @@ from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
+from dmr_controller.messages import from_point
+from dmr_controller.trajectory import carried
 from dmr_dynamics.model import DMRParams
 
 from .bag import message_definition
@@ -85,7 +88,9 @@ class Viewer(DMRNode):
     def __init__(self):
         super().__init__("viewer")
         cfg = self.cfg
-        self.scene = Scene(self.declare_section("model", DMRParams), cfg["polar_origin"], int(cfg["trail_length"]))
+        model = self.declare_section("model", DMRParams)
+        self.scene = Scene(model, cfg["polar_origin"], int(cfg["trail_length"]))
+        self.h1, self.h2, self.origin = model.h1, model.h2, tuple(cfg["polar_origin"])
         stale = cfg["stale_timeout"]
         self.sync = StampSync(
             "leader", ("follower", "reference"), exact=cfg["sync_stamps"], timeouts={"follower": stale, "reference": stale}
@@ -175,10 +180,14 @@ class Viewer(DMRNode):
 
     def _draw(self, leader, follower, reference):
         self.scene.set_poses(pose_tuple(leader.pose), pose_tuple(follower.pose) if follower is not None else None)
-        if reference is not None and reference.points and reference.points[0].transforms:
-            t = reference.points[0].transforms[0]
-            self.scene.set_reference((t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation)))
         stamp = leader.header.stamp
+        if reference is not None and reference.points:
+            try:  # at the leader's stamp, as the controller sees it (real time: up to a period apart)
+                ref = from_point(reference.points[0], self.origin)
+                ref = carried(ref, stamp_seconds(stamp) - stamp_seconds(reference.header.stamp), self.h1, self.h2, self.origin)
+                self.scene.set_reference((ref.x, ref.y, ref.th1))
+            except ValueError:
+                pass  # a malformed reference is drawn as none
         shapes = None
         # every markers_period of stamp time (the trails carry what lies between; the markers were
         # a quarter of the viewer's cost in the loop)

@@ -9,7 +9,9 @@ dead), and an estimator that is not tracking (empty poses) give zero torque (the
 error on /diagnostics, never a guess; when control resumes the torque ramps in over
 `resume_ramp` s and the law sees the reference at most `catch_up` m from the leader until it has
 caught up (base.ResumeRamp). With `sync_stamps` (lockstep simulation) a step waits for the
-poses and reference of the estimate's own stamp.
+poses and reference of the estimate's own stamp; in real time the newest reference is carried
+from its own stamp to the estimate's (trajectory.carried: the planner's timer and the mocap run
+in an arbitrary phase, up to a period apart).
 
 The torque message (sensor_msgs/JointState, `right_wheel`, `left_wheel`: effort in N m, and
 velocity: the wheel speeds in rad/s of the velocity estimate the torque was computed at, which
@@ -31,6 +33,7 @@ from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
 from . import CONTROLLERS, default_config, make_controller
 from .base import CATCH_UP, RESUME_RAMP, Observation, ResumeRamp
 from .messages import from_point
+from .trajectory import carried
 
 
 class ControllerNode(DMRNode):
@@ -101,6 +104,8 @@ class ControllerNode(DMRNode):
                 ref = from_point(ref_msg.points[0], self.law.origin) if ref_msg.points else None
                 if ref is None:
                     raise ValueError("empty reference")
+                p = self.law.model.params
+                ref = carried(ref, t - stamp_seconds(ref_msg.header.stamp), p.h1, p.h2, self.law.origin)
                 obs = Observation(pose_tuple(poses.poses[0]), pose_tuple(poses.poses[1]))
                 values = (*obs.leader, *obs.follower, v, w)
                 if not all(math.isfinite(x) for x in values):

@@ -3,7 +3,7 @@
 Builds the trajectory from `trajectory` (a YAML mapping, as in a scenario file) over `duration`
 seconds with the nominal h1, h2, refuses it (and exits) if it breaks an assumption, publishes
 the whole plan once on /dmr/trajectory (transient-local) and, after /dmr/start, the current
-sample on /dmr/reference at `rate_hz` (trajectory_msgs/MultiDOFJointTrajectory, one point,
+sample on /dmr/reference at once and then at `rate_hz` (trajectory_msgs/MultiDOFJointTrajectory, one point,
 joints `leader` and `follower`). On simulated time in lockstep (`lockstep`) it answers every
 /clock tick instead of running a timer, so every control period gets its reference.
 """
@@ -71,7 +71,11 @@ class TrajectoryPlanner(DMRNode):
 
     def _on_start(self, _msg):
         if self.t0 is None:
-            self.t0 = 0.0 if self.cfg["lockstep"] else self.now()
+            self.t0 = self.now()  # real time (lockstep set it at 0)
+            # the plan's first sample now, not at the timer's next tick: a pose in between would
+            # find no reference and its period would go without a command (and before the log
+            # line: a node's first log call takes 40-90 ms here)
+            self._publish(self.t0)
             self.get_logger().info(f"reference starts (plan margins: {self.margins})")
 
     def _publish(self, now):

@@ -70,6 +70,34 @@ def reference_sample(t, x, y, th1, v1, w1, v1_dot, w1_dot, th2, w2, origin) -> R
     return RefSample(t, x, y, th1, v1, w1, v1_dot, w1_dot, th2, w2, z, z_dot, rho, rho_dot, rho_ddot, phi, phi_dot, phi_ddot)
 
 
+def carried(ref: RefSample, dt: float, h1: float, h2: float, origin) -> RefSample:
+    """The reference dt s after `ref` (dt may be negative), from the sample alone: the leader a
+    unicycle whose v1, w1 change at the sample's v1_dot, w1_dot, the follower's heading by (3),
+    one RK4 step of (x_d1, y_d1, th_d1, th_d2). What it leaves out is the path's jerk over dt.
+
+    Why: in real time the planner's timer and the mocap run at the same rate in an arbitrary
+    phase, so the newest reference at a pose is up to a period older than it; the law would track
+    a reference that lags the plan by that much (5 mm along the path at 0.15 m/s and 33 ms)."""
+    if dt == 0.0:
+        return ref
+
+    def rates(tau, th1, th2):
+        v, w = ref.v1 + ref.v1_dot * tau, ref.w1 + ref.w1_dot * tau
+        d = th1 - th2
+        return np.array((v * math.cos(th1), v * math.sin(th1), w, (v * math.sin(d) - h1 * w * math.cos(d)) / h2))
+
+    s = np.array((ref.x, ref.y, ref.th1, ref.th2))
+    k1 = rates(0.0, s[2], s[3])
+    k2 = rates(0.5 * dt, *(s + 0.5 * dt * k1)[2:])
+    k3 = rates(0.5 * dt, *(s + 0.5 * dt * k2)[2:])
+    k4 = rates(dt, *(s + dt * k3)[2:])
+    x, y, th1, th2 = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    v1, w1 = ref.v1 + ref.v1_dot * dt, ref.w1 + ref.w1_dot * dt
+    d = th1 - th2
+    w2 = (v1 * math.sin(d) - h1 * w1 * math.cos(d)) / h2
+    return reference_sample(ref.t + dt, x, y, th1, v1, w1, ref.v1_dot, ref.w1_dot, th2, w2, origin)
+
+
 class Trajectory:
     """Base: subclasses define `_path(t)` -> (x, y, x', y', x'', y'', x''', y''') for arrays t."""
 

@@ -77,3 +77,26 @@ def test_reference_survives_the_message_round_trip():
         back = from_point(to_point(ref, 0.05, 0.05), traj.origin)
         for a, b in zip(ref.__dict__.values(), back.__dict__.values()):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("traj", FAMILIES, ids=lambda t: type(t).__name__)
+def test_a_sample_carried_over_a_period_is_the_plan_there(traj):
+    """What the controller does with a reference of an older (or newer) stamp than its pose: the
+    sample carried by its own rates lands on the plan's own sample, where the sample left as it
+    is misses it by the distance travelled in between."""
+    from dmr_controller.trajectory import carried
+
+    for t in np.linspace(1.0, traj.duration - 1.0, 9):
+        for dt in (0.1, 0.033, -0.06):
+            ref, there = traj.sample(t), traj.sample(t + dt)
+            moved = carried(ref, dt, traj.h1, traj.h2, traj.origin)
+            assert math.hypot(there.x - ref.x, there.y - ref.y) > 0.9 * ref.v1 * abs(dt)  # the stale sample's miss
+            assert math.hypot(moved.x - there.x, moved.y - there.y) < 2e-5
+            for k in ("th1", "th2"):
+                assert abs(math.remainder(getattr(moved, k) - getattr(there, k), 2 * math.pi)) < 1e-4, k
+            for k in ("t", "rho", "phi"):
+                assert getattr(moved, k) == pytest.approx(getattr(there, k), abs=1e-4), k
+            # rates (carried linearly): within 1 mm/s, 1 mrad/s (the estimate's own error is 50-100x that)
+            for k in ("v1", "w1", "w2", "rho_dot", "phi_dot"):
+                assert getattr(moved, k) == pytest.approx(getattr(there, k), abs=1e-3), k
+    assert carried(ref, 0.0, traj.h1, traj.h2, traj.origin) is ref  # lockstep: the sample itself
