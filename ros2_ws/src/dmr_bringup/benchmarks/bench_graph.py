@@ -11,7 +11,9 @@
    composed in one process (`--compose`).
 4. The live view's cost: the same --fast run without the viewer (--no-view), with it, with a
    WebSocket client reading every channel, and with one that subscribes to every channel and
-   never reads; wall time against the run without the viewer (goal: within 10 %).
+   never reads; wall time against the run without the viewer (goal: within 10 %), and the CPU
+   time of the whole run (launcher and nodes, start-up included), which a noisy shared host
+   moves less than the wall time.
 5. Start: the processes up to the graph connected (the launcher's figure; goal: 3 s at most), a
    short --fast run with viewer and recorder, with Fast DDS's own discovery timing (the
    baseline) and with DMR's profile (dmr_bringup/fastdds_profile.xml), interleaved.
@@ -22,6 +24,7 @@ import asyncio
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -38,8 +41,10 @@ from dmr_bringup.recorder import PERIODIC_TOPICS
 
 
 def launch(out, *args, client=None, env=None):
-    """One run; `client`: "reading" or "stalled", a WebSocket client on the viewer meanwhile;
-    `env`: environment variables for it."""
+    """One run: (loop wall time s, bag, graph connected s, CPU s of the launcher and its nodes);
+    `client`: "reading" or "stalled", a WebSocket client on the viewer meanwhile (in this process:
+    not counted); `env`: environment variables for it."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--record", str(out), "--domain-id", "97", "--view-port", "0", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, **(env or {})})
     lines = []
@@ -49,12 +54,14 @@ def launch(out, *args, client=None, env=None):
         if found and client:
             threading.Thread(target=asyncio.run, args=(_client(found.group(1), client),), daemon=True).start()
     proc.wait()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the launcher has waited for its nodes
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     out_text = "".join(lines)
     if proc.returncode != 0:
         raise SystemExit(f"launch failed:\n{out_text[-3000:]}")
     wall = float(re.search(r"done after ([0-9.]+) s wall", out_text).group(1))
     connected = float(re.search(r"graph connected ([0-9.]+) s", out_text).group(1))
-    return wall, sorted(Path(out).glob("*.mcap"))[0], connected
+    return wall, sorted(Path(out).glob("*.mcap"))[0], connected, cpu
 
 
 async def _client(address, kind):
@@ -116,18 +123,26 @@ def main(argv=None):
                 start_times(Path(tmp), args.starts)
         if args.no_view_cost:
             return 0
-        walls = {name: [] for name, _, _ in VIEW_CASES}
+        walls, cpus = ({name: [] for name, _, _ in VIEW_CASES} for _ in range(2))
         for k in range(args.rounds):
             for name, extra, client in VIEW_CASES:
                 out = Path(tmp) / f"{name.replace(' ', '_')}_{k}"
-                walls[name].append(launch(out, "--fast", "--duration", "60", *extra, client=client)[0])
-        base = np.array(walls["no viewer"])
-        print(f"live view cost, --fast 60 s scenario, {args.rounds} round(s): median wall s, ratio to no viewer, range over rounds")
-        for name, wall in walls.items():
-            ratios = np.array(wall) / base
-            print(
-                f"  {name:26s} {np.median(wall):6.1f} s  {np.median(wall) / np.median(base):5.2f}x  ({ratios.min():.2f}-{ratios.max():.2f})"
-            )
+                wall, _, _, cpu = launch(out, "--fast", "--duration", "60", *extra, client=client)
+                walls[name].append(wall)
+                cpus[name].append(cpu)
+        print(
+            f"live view cost, --fast 60 s scenario, {args.rounds} round(s): median, ratio to no viewer, range over rounds;"
+            " wall time of the loop, then CPU time of the whole run"
+        )
+        for name in walls:
+            figures = []
+            for table, unit in ((walls, "s wall"), (cpus, "s CPU")):
+                values, base = np.array(table[name]), np.array(table["no viewer"])
+                ratios = values / base
+                figures.append(
+                    f"{np.median(values):6.1f} {unit} {np.median(values) / np.median(base):5.2f}x ({ratios.min():.2f}-{ratios.max():.2f})"
+                )
+            print(f"  {name:26s} " + "   ".join(figures))
     return 0
 
 
@@ -165,7 +180,7 @@ def start_times(tmp: Path, runs: int) -> int:
 
 def latency_and_drops(tmp, extra=(), env=None) -> float:
     """1.-3. for one layout; returns the --fast run's wall time."""
-    wall, bag, _ = launch(Path(tmp) / "fast", "--fast", "--duration", "60", *extra, env=env)
+    wall, bag, *_ = launch(Path(tmp) / "fast", "--fast", "--duration", "60", *extra, env=env)
     fast_wall = wall
     print(f"--fast, 60 s scenario: {wall:.1f} s wall, {60.0 / wall:.1f}x real time")
     counts = {}
@@ -175,7 +190,7 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
 
-    wall, bag, _ = launch(Path(tmp) / "rt", "--duration", "20", *extra, env=env)
+    wall, bag, *_ = launch(Path(tmp) / "rt", "--duration", "20", *extra, env=env)
     arrivals = {t: {} for t in HOPS}
     for topic, _, data, log_time in read_messages(bag, topics=HOPS):
         stamp = deserialize_message(data, TOPICS[topic].msg_class).header.stamp
