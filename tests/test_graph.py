@@ -261,7 +261,7 @@ def test_report_of_a_bag_and_of_one_without_ground_truth(fast_runs, tmp_path):
     assert len(full["figures"]) == 6
     for name in full["figures"]:
         assert (tmp_path / "full" / name).stat().st_size > 10_000
-    assert full["metrics"]["e_rms"] == bag_metrics(bag)["e_rms"]
+    assert full["metrics"] == bag_metrics(bag)  # all topics decoded, and only analysis.METRIC_TOPICS
     assert "estimation_rmse" in full["metrics"]
     assert full["metrics"]["link"]["frames_sent"] > 150 and full["metrics"]["link"]["parse_errors"] == 0
     # as a hardware run records it: no ground truth

@@ -25,10 +25,10 @@ def _stamp(msg):
     return stamp_seconds(msg.header.stamp)
 
 
-def load(path):
-    """{topic: [(stamp seconds, message), ...]} sorted by stamp."""
+def load(path, topics=None):
+    """{topic: [(stamp seconds, message), ...]} sorted by stamp; `topics`: only those."""
     out = {}
-    for topic, type_name, data, _ in read_messages(path):
+    for topic, type_name, data, _ in read_messages(path, topics):
         msg = deserialize_message(data, message_class(type_name))
         if hasattr(msg, "header"):
             out.setdefault(topic, []).append((_stamp(msg), msg))
@@ -46,6 +46,24 @@ def _at(items, t, tolerance=0.2):
     if i < 0 or t - stamps[i] > tolerance:
         return None
     return items[i][1]
+
+
+# what series() and link_statistics() read: bag_metrics decodes only these (the plan, the tracked
+# poses, the torques, the viewer's markers were most of a bag's decoding, for nothing)
+METRIC_TOPICS = tuple(
+    t.name
+    for t in (
+        T.REFERENCE,
+        T.TRUTH_LEADER,
+        T.LEADER_POSE,
+        T.VELOCITY_ESTIMATE,
+        T.LEADER_TWIST,
+        T.WHEEL_VOLTAGE,
+        T.TRUTH_FOLLOWER,
+        T.FOLLOWER_POSE,
+        T.DIAGNOSTICS,
+    )
+)
 
 
 def series(path, msgs=None) -> dict:
@@ -150,7 +168,7 @@ def link_statistics(msgs) -> dict:
 def bag_metrics(path, transient=10.0, rec=None, msgs=None) -> dict:
     """simulate()'s metrics for a bag (plus link statistics); pass load()/series() results to
     avoid decoding the bag again."""
-    msgs = load(path) if msgs is None else msgs
+    msgs = load(path, METRIC_TOPICS) if msgs is None else msgs
     rec = series(path, msgs) if rec is None else rec
     has_truth = np.all(np.isfinite(rec["v1"]))
     has_est = has_truth and np.all(np.isfinite(rec["v_est"])) and np.all(np.isfinite(rec["v_meas"]))

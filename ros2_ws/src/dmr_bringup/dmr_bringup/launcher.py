@@ -126,7 +126,8 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     rclpy.init()
     node = rclpy.create_node(f"dmr_launcher_{os.getpid()}")
     sim_now = [0.0]
-    clock_sub = node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 10)
+    # depth 1: the run loop below reads the newest tick 20 times a second, not every period
+    clock_sub = node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 1)
     start_pub = node.create_publisher(Empty, START.name, START.qos())
     diagnostics_pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name, DIAGNOSTICS.qos())
     handshake = Handshake(node, [start_pub, diagnostics_pub], [clock_sub])
@@ -168,7 +169,10 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         print(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)", flush=True)
         tty = sys.stdout.isatty()
         while not interrupted.is_set():
-            rclpy.spin_once(node, timeout_sec=0.05)
+            # 20 times a second, the newest /clock: spinning on every tick cost the launcher 3 ms
+            # of CPU per period of a --fast run (a kill is exact anyway: dmr_sim holds its period)
+            interrupted.wait(0.05)
+            rclpy.spin_once(node, timeout_sec=0)
             elapsed = sim_now[0] if fast else time.monotonic() - t_start
             due = [k for k in kills if elapsed >= k.at]
             for kill in due:
