@@ -15,6 +15,10 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from dmr_common.conversions import quaternion_to_yaw
+
+from dmr_controller.messages import from_point
+from dmr_controller.trajectory import carried
 from dmr_dynamics.model import DMRParams
 
 LEADER_COLOR = (0.15, 0.45, 0.85, 0.9)
@@ -85,6 +89,22 @@ class Scene:
 
     def set_reference(self, pose):
         self.reference = tuple(pose)
+
+    def set_reference_point(self, point, dt: float):
+        """The reference from a /dmr/reference point stamped dt s before the poses (either sign):
+        carried there by its own rates as the controller does (trajectory.carried: in real time
+        the planner's and the mocap's stamps are up to a period apart); a point without rates, or
+        one on the polar origin itself (a bag without its run's origin), as it is."""
+        if not point.transforms:
+            return
+        t = point.transforms[0]
+        pose = (t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation))
+        try:
+            ref = carried(from_point(point, self.polar_origin), dt, self.params.h1, self.params.h2, self.polar_origin)
+            pose = (ref.x, ref.y, ref.th1)
+        except (ValueError, ZeroDivisionError):
+            pass
+        self.set_reference(pose)
 
     def tracking_error(self):
         """(e_x, e_y, e_theta) = measured leader pose - reference (as ./dmr report), or None."""

@@ -48,8 +48,6 @@ from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
-from dmr_controller.messages import from_point
-from dmr_controller.trajectory import carried
 from dmr_dynamics.model import DMRParams
 
 from .bag import message_definition
@@ -88,9 +86,7 @@ class Viewer(DMRNode):
     def __init__(self):
         super().__init__("viewer")
         cfg = self.cfg
-        model = self.declare_section("model", DMRParams)
-        self.scene = Scene(model, cfg["polar_origin"], int(cfg["trail_length"]))
-        self.h1, self.h2, self.origin = model.h1, model.h2, tuple(cfg["polar_origin"])
+        self.scene = Scene(self.declare_section("model", DMRParams), cfg["polar_origin"], int(cfg["trail_length"]))
         stale = cfg["stale_timeout"]
         self.sync = StampSync(
             "leader", ("follower", "reference"), exact=cfg["sync_stamps"], timeouts={"follower": stale, "reference": stale}
@@ -182,12 +178,7 @@ class Viewer(DMRNode):
         self.scene.set_poses(pose_tuple(leader.pose), pose_tuple(follower.pose) if follower is not None else None)
         stamp = leader.header.stamp
         if reference is not None and reference.points:
-            try:  # at the leader's stamp, as the controller sees it (real time: up to a period apart)
-                ref = from_point(reference.points[0], self.origin)
-                ref = carried(ref, stamp_seconds(stamp) - stamp_seconds(reference.header.stamp), self.h1, self.h2, self.origin)
-                self.scene.set_reference((ref.x, ref.y, ref.th1))
-            except ValueError:
-                pass  # a malformed reference is drawn as none
+            self.scene.set_reference_point(reference.points[0], stamp_seconds(stamp) - stamp_seconds(reference.header.stamp))
         shapes = None
         # every markers_period of stamp time (the trails carry what lies between; the markers were
         # a quarter of the viewer's cost in the loop)

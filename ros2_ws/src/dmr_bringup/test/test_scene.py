@@ -95,3 +95,25 @@ def test_the_viewer_writes_the_markers_as_rclpy_would_serialize_them():
         scene.set_reference((t + 0.01, 0.2 * math.sin(t), 0.3))
         check(scene.shapes())
     assert any(len(s.points) == 20 for s in scene.shapes())  # the trails are full
+
+
+def test_the_reference_is_drawn_at_the_poses_stamp_even_on_the_polar_origin():
+    """A reference point a period older than the poses is carried to their stamp (what the
+    controller tracks); one on the polar origin, where its polar rates divide by zero, or one
+    without rates, is drawn as it is instead of failing the viewer's callback."""
+    from dmr_controller.messages import to_point
+    from dmr_controller.trajectory import make_trajectory
+
+    traj = make_trajectory({"type": "line", "speed": 0.15, "polar_origin": [-1.0, 0.5]}, 10, 0.05, 0.07)
+    scene = _scene()
+    scene.set_reference_point(to_point(traj.sample(2.0), 0.05, 0.07), 0.1)
+    there = traj.sample(2.1)
+    assert scene.reference == pytest.approx((there.x, there.y, there.th1), abs=1e-6)
+    on_origin = Scene(DMRParams(h1=0.05, h2=0.07), polar_origin=(0.0, 0.0))  # the line starts there
+    start = traj.sample(0.0)
+    on_origin.set_reference_point(to_point(start, 0.05, 0.07), 0.1)
+    assert on_origin.reference == pytest.approx((start.x, start.y, start.th1))
+    bare = to_point(traj.sample(3.0), 0.05, 0.07)
+    bare.velocities = []
+    scene.set_reference_point(bare, 0.1)
+    assert scene.reference[0] == pytest.approx(traj.sample(3.0).x)
