@@ -78,7 +78,10 @@ class ControllerNode(DMRNode):
         self.subscribe(WHEEL_VOLTAGE, self._on_voltage)
 
     def _on_voltage(self, msg):
-        self._last_voltage = stamp_seconds(msg.header.stamp)
+        # the newest stamp: a bridge working off a backlog publishes the voltage of an old command
+        # (rejected, at 0 V) after newer ones; taken as the latest, it read as a link down for 0.3 s
+        stamp = stamp_seconds(msg.header.stamp)
+        self._last_voltage = stamp if self._last_voltage is None else max(self._last_voltage, stamp)
 
     def _on(self, name, msg):
         if name == "estimate":
