@@ -67,7 +67,8 @@ METRIC_TOPICS = tuple(
 
 
 def series(path, msgs=None) -> dict:
-    """Per control period arrays; `msgs` is load(path) when the caller already has it."""
+    """Per control period arrays (while the plan runs: its end sample, held after it, counts once);
+    `msgs` is load(path) when the caller already has it."""
     msgs = load(path) if msgs is None else msgs
     refs = msgs.get(T.REFERENCE.name, [])
     if not refs:
@@ -116,6 +117,9 @@ def series(path, msgs=None) -> dict:
                 cov[35],
             )
         )
+    # the plan's end sample again (the planner holds it once the plan is over; a real-time run
+    # stops a few periods later): the robot drives on past it, which is no tracking error
+    rows = [row for k, row in enumerate(rows) if k == 0 or row[0] > rows[k - 1][0]]
     if not rows:
         raise ValueError(f"{path}: no reference could be matched with a pose")
     keys = (

@@ -231,3 +231,34 @@ def test_after_a_long_stop_the_robots_catch_up_without_saturating():
     assert np.all(np.abs(np.stack([s["u_r"], s["u_l"]])[:, after]) < 4.5)
     assert np.abs(np.remainder(s["th1"] - s["th1_d"] + np.pi, 2 * np.pi) - np.pi)[after].max() < 0.4
     assert error[s["t"] >= 19.0].max() < 0.07  # and caught up
+
+
+def test_the_plans_end_held_after_it_is_no_tracking_error(tmp_path):
+    """A real-time run stops a few periods after the plan is over; the planner holds the plan's
+    end sample meanwhile and the robot drives on past it (18-40 mm in a 15 s firmware run, a
+    third of its steady e_rms). Those periods are not tracking: the bag's metrics stop at the
+    plan's end, as the library's do."""
+    from dmr_common.topics import TOPICS
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from dmr_bringup.analysis import bag_metrics, write_bag
+    from dmr_bringup.bag import BagWriter, read_messages
+
+    result = run("trial2_lane_change", duration=12.0)
+    bag = write_bag(result, tmp_path / "run.mcap")
+    held = BagWriter(tmp_path / "held.mcap")
+    last = {}
+    for topic, type_name, data, log_time in read_messages(bag):
+        held.add_topic(topic, type_name)
+        held.write(topic, data, log_time)
+        last[topic] = (data, log_time)
+    for k in range(1, 5):  # four periods more: the end sample again, the robot 15 mm further on each
+        for topic, (data, log_time) in last.items():
+            msg = deserialize_message(data, TOPICS[topic].msg_class)
+            ns = log_time + k * 100_000_000
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            if hasattr(msg, "pose") and hasattr(msg.pose, "pose"):
+                msg.pose.pose.position.x += 0.015 * k
+            held.write(topic, serialize_message(msg), ns)
+    held.close()
+    assert bag_metrics(tmp_path / "held.mcap", transient=5.0) == bag_metrics(bag, transient=5.0)
