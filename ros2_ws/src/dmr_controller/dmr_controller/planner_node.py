@@ -3,8 +3,8 @@
 Builds the trajectory from `trajectory` (a YAML mapping, as in a scenario file) over `duration`
 seconds with the nominal h1, h2, refuses it (and exits) if it breaks an assumption, publishes
 the whole plan once on /dmr/trajectory (transient-local) and, after /dmr/start, the current
-sample on /dmr/reference at once and then at `rate_hz` (trajectory_msgs/MultiDOFJointTrajectory, one point,
-joints `leader` and `follower`). On simulated time in lockstep (`lockstep`) it answers every
+sample on /dmr/reference at once and then at `rate_hz` (trajectory_msgs/MultiDOFJointTrajectory,
+one point, joints `leader` and `follower`). On simulated time in lockstep (`lockstep`) it answers every
 /clock tick instead of running a timer, so every control period gets its reference.
 """
 

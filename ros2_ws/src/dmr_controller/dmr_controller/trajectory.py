@@ -70,6 +70,12 @@ def reference_sample(t, x, y, th1, v1, w1, v1_dot, w1_dot, th2, w2, origin) -> R
     return RefSample(t, x, y, th1, v1, w1, v1_dot, w1_dot, th2, w2, z, z_dot, rho, rho_dot, rho_ddot, phi, phi_dot, phi_ddot)
 
 
+def follower_yaw_rate(v1, w1, th1, th2, h1: float, h2: float):
+    """w2 by the hitch kinematics (3): (v1 sin(th1 - th2) - h1 w1 cos(th1 - th2)) / h2 (numbers or arrays)."""
+    d = th1 - th2
+    return (v1 * np.sin(d) - h1 * w1 * np.cos(d)) / h2
+
+
 def carried(ref: RefSample, dt: float, h1: float, h2: float, origin) -> RefSample:
     """The reference dt s after `ref` (dt may be negative), from the sample alone: the leader a
     unicycle whose v1, w1 change at the sample's v1_dot, w1_dot, the follower's heading by (3),
@@ -83,8 +89,7 @@ def carried(ref: RefSample, dt: float, h1: float, h2: float, origin) -> RefSampl
 
     def rates(tau, th1, th2):
         v, w = ref.v1 + ref.v1_dot * tau, ref.w1 + ref.w1_dot * tau
-        d = th1 - th2
-        return np.array((v * math.cos(th1), v * math.sin(th1), w, (v * math.sin(d) - h1 * w * math.cos(d)) / h2))
+        return np.array((v * math.cos(th1), v * math.sin(th1), w, follower_yaw_rate(v, w, th1, th2, h1, h2)))
 
     s = np.array((ref.x, ref.y, ref.th1, ref.th2))
     k1 = rates(0.0, s[2], s[3])
@@ -93,9 +98,8 @@ def carried(ref: RefSample, dt: float, h1: float, h2: float, origin) -> RefSampl
     k4 = rates(dt, *(s + dt * k3)[2:])
     x, y, th1, th2 = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     v1, w1 = ref.v1 + ref.v1_dot * dt, ref.w1 + ref.w1_dot * dt
-    d = th1 - th2
-    w2 = (v1 * math.sin(d) - h1 * w1 * math.cos(d)) / h2
-    return reference_sample(ref.t + dt, x, y, th1, v1, w1, ref.v1_dot, ref.w1_dot, th2, w2, origin)
+    w2 = float(follower_yaw_rate(v1, w1, th1, th2, h1, h2))
+    return reference_sample(ref.t + dt, float(x), float(y), float(th1), v1, w1, ref.v1_dot, ref.w1_dot, float(th2), w2, origin)
 
 
 class Trajectory:
@@ -130,8 +134,7 @@ class Trajectory:
 
     # -------------------------------------------------------------- follower, by (3)
     def _w2(self, th1, th2, v, w):
-        d = th1 - th2
-        return (v * np.sin(d) - self.h1 * w * np.cos(d)) / self.h2
+        return follower_yaw_rate(v, w, th1, th2, self.h1, self.h2)
 
     def _integrate_follower(self):
         t = self._grid
