@@ -48,8 +48,9 @@ def _at(items, t, tolerance=0.2):
     return items[i][1]
 
 
-# what series() and link_statistics() read: bag_metrics decodes only these (the plan, the tracked
-# poses, the torques, the viewer's markers were most of a bag's decoding, for nothing)
+# what series() and link_statistics() read, and all that series() and bag_metrics() decode (the
+# plan, the tracked poses, the torques, the viewer's markers were most of a bag's decoding, for
+# nothing)
 METRIC_TOPICS = tuple(
     t.name
     for t in (
@@ -69,7 +70,7 @@ METRIC_TOPICS = tuple(
 def series(path, msgs=None) -> dict:
     """Per control period arrays (while the plan runs: its end sample, held after it, counts once);
     `msgs` is load(path) when the caller already has it."""
-    msgs = load(path) if msgs is None else msgs
+    msgs = load(path, METRIC_TOPICS) if msgs is None else msgs
     refs = msgs.get(T.REFERENCE.name, [])
     if not refs:
         raise ValueError(f"{path}: no /dmr/reference messages: nothing to compare against")

@@ -1,22 +1,13 @@
 """The controller node as its own process, fed over real topics with chosen stamps."""
 
-import math
-
-from dmr_common.conversions import seconds_to_stamp
+from dmr_common.conversions import pose_msg, seconds_to_stamp
 from dmr_common.topics import REFERENCE, TRACKED_POSES, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
-from geometry_msgs.msg import Pose, PoseArray, TwistWithCovarianceStamped
+from geometry_msgs.msg import PoseArray, TwistWithCovarianceStamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from dmr_controller.messages import JOINTS, to_point
 from dmr_controller.trajectory import make_trajectory
-
-
-def _pose(x, y, yaw):
-    p = Pose()
-    p.position.x, p.position.y = float(x), float(y)
-    p.orientation.z, p.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
-    return p
 
 
 def test_an_old_voltage_after_a_newer_one_is_no_link_down(spawn, ros, wait_for):
@@ -47,7 +38,7 @@ def test_an_old_voltage_after_a_newer_one_is_no_link_down(spawn, ros, wait_for):
     plan.header.stamp = seconds_to_stamp(t - 0.05)
     pubs[REFERENCE.name].publish(plan)
     follower = plan.points[0].transforms[1].translation
-    poses = PoseArray(poses=[_pose(ref.x - 0.05, ref.y, ref.th1), _pose(follower.x - 0.05, follower.y, ref.th2)])
+    poses = PoseArray(poses=[pose_msg(ref.x - 0.05, ref.y, ref.th1), pose_msg(follower.x - 0.05, follower.y, ref.th2)])
     poses.header.stamp = seconds_to_stamp(t)
     pubs[TRACKED_POSES.name].publish(poses)
     wait_for(lambda: False, 0.3, spin=ros)  # the inputs before the step's trigger
