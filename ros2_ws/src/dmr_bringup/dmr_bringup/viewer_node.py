@@ -9,6 +9,12 @@ to what the scene needs (SCENE_INPUTS) and to the rest only while a client subsc
 (as foxglove_bridge does: no client, no cost). A slow or stalled client loses its oldest messages
 beyond `client_backlog` (the SDK drops for that client); logging never blocks the graph.
 
+The scene's periodic inputs are taken in batches, every `poll_period` of wall time, from
+subscriptions outside the executor (on a node of their own that nobody spins), not one wake per
+message: a wake of a process costs here about 0.3 ms of CPU whatever its callback does (a raw
+subscription with an empty callback, 100 Hz, on this host), and the viewer had three per period,
+beside the graph's critical path on the same two cores. The view lags by up to `poll_period`.
+
 Per leader pose (with the follower pose and the reference of its stamp under `sync_stamps`; in
 real time the newest ones, the reference carried to the pose's stamp as the controller does) it
 draws dmr_bringup.scene and publishes it twice: on DDS as /dmr/markers (MarkerArray, frame
@@ -24,10 +30,13 @@ import functools
 import queue
 import struct
 from collections import Counter
+from typing import NamedTuple
 
 import foxglove
 import numpy as np
-from dmr_common.conversions import pose_tuple, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
+import rclpy
+from builtin_interfaces.msg import Time
+from dmr_common.conversions import quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
 from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
@@ -43,7 +52,7 @@ from dmr_common.topics import (
     WORLD_FRAME,
 )
 from foxglove import messages as fg
-from geometry_msgs.msg import Point, PoseStamped, Vector3Stamped
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3Stamped
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
@@ -55,6 +64,7 @@ from .graph import BY_NAME
 from .scene import Scene
 
 SCENE_INPUTS = BY_NAME["viewer"].subscribes  # leader and follower pose, reference, plan
+POLLED_DEPTH = 100  # messages a polled input holds between two batches (a viewer stalled beyond that skips: the graph never waits)
 SCENE_CHANNEL = "/dmr/scene"
 TRANSFORMS_CHANNEL = "/tf"
 VIEW_REQUEST_POLL = 0.1  # s between looks at what the clients want (their subscribe / unsubscribe)
@@ -74,6 +84,13 @@ class Viewer(DMRNode):
         ),
         Param(
             "markers_period", 0.2, "s of stamp time between two /dmr/markers (RViz, the bag; 0: one per leader pose)", non_negative, ">= 0"
+        ),
+        Param(
+            "poll_period",
+            0.05,
+            "s of wall time between two batches of the scene's inputs (the view's lag; 0: a wake per message)",
+            non_negative,
+            ">= 0",
         ),
         Param("trail_length", 100, "positions in each robot's trail", positive, "> 0"),
         Param("polar_origin", [0.0, 0.0], "the trajectory's polar origin (x, y), m", lambda v: len(v) == 2, "two numbers"),
@@ -119,8 +136,20 @@ class Viewer(DMRNode):
         for topic in TOPICS.values():
             schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
             self.channels[topic.name] = foxglove.Channel(topic.name, schema=schema, message_encoding="cdr")
+        self._polled = []  # (topic, subscription) taken by _poll
+        self._inputs_node = None
         for topic in SCENE_INPUTS:
-            self.subscribe(topic, lambda data, t=topic: self._on(t, data), raw=True, depth=50)
+            if cfg["poll_period"] > 0 and topic.periodic:
+                if self._inputs_node is None:  # its own node: the executor would wake on each message of this one
+                    self._inputs_node = rclpy.create_node(f"{self.get_name()}_inputs", context=self.context, use_global_arguments=False)
+                subscription = self._inputs_node.create_subscription(
+                    topic.msg_class, topic.name, _ignored, topic.qos(POLLED_DEPTH), raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS
+                )
+                self._polled.append((topic, subscription))
+            else:
+                self.subscribe(topic, lambda data, t=topic: self._on(t, data), raw=True, depth=50)
+        if self._polled:
+            self.create_timer(cfg["poll_period"], self._poll, clock=self.steady_clock)
         print(f"{BY_NAME['viewer'].ready_line}{self.address}", flush=True)  # the launcher reads the address here
         print(f"viewer: in the Foxglove app: {self.server.app_url()}", flush=True)
 
@@ -143,6 +172,21 @@ class Viewer(DMRNode):
             elif n <= 0 and name in self._view_relays:
                 self.destroy_subscription(self._view_relays.pop(name))
 
+    def polled_inputs(self):
+        return [subscription for _, subscription in self._polled]
+
+    def _poll(self):
+        """What came in on the polled inputs since the last batch, in the order it was sent."""
+        batch = []
+        for topic, subscription in self._polled:
+            # rclpy's own way to take a message (Executor._take_subscription, wait_for_message)
+            while (taken := subscription.handle.take_message(subscription.msg_type, True)) is not None:
+                data, info = taken
+                batch.append((info["source_timestamp"], topic, data))
+        batch.sort(key=lambda item: item[0])
+        for _, topic, data in batch:
+            self._on(topic, data)
+
     def _relay(self, topic, data: bytes):
         self.channels[topic.name].log(data, log_time=self.get_clock().now().nanoseconds)
         self.relayed += 1
@@ -152,9 +196,13 @@ class Viewer(DMRNode):
         role = _DECODED.get(topic.name)
         if role == "plan":
             self._on_plan(deserialize_message(data, topic.msg_class))
-        elif role is not None:
+        elif role == "reference":
             msg = deserialize_message(data, topic.msg_class)
             for step in self.sync.add(role, stamp_seconds(msg.header.stamp), msg):
+                self._draw(step.trigger, step.inputs["follower"], step.inputs["reference"])
+        elif role is not None:
+            pose = _pose_stamped(data)
+            for step in self.sync.add(role, stamp_seconds(pose.stamp), pose):
                 self._draw(step.trigger, step.inputs["follower"], step.inputs["reference"])
 
     def _on_plan(self, plan):
@@ -175,8 +223,8 @@ class Viewer(DMRNode):
         self.path_pub.publish(path)
 
     def _draw(self, leader, follower, reference):
-        self.scene.set_poses(pose_tuple(leader.pose), pose_tuple(follower.pose) if follower is not None else None)
-        stamp = leader.header.stamp
+        self.scene.set_poses(leader.pose, follower.pose if follower is not None else None)
+        stamp = leader.stamp
         if reference is not None and reference.points:
             self.scene.set_reference_point(reference.points[0], stamp_seconds(stamp) - stamp_seconds(reference.header.stamp))
         shapes = None
@@ -217,6 +265,31 @@ class Viewer(DMRNode):
 
     def on_shutdown(self):
         self.server.stop()
+        if self._inputs_node is not None:
+            self._inputs_node.destroy_node()
+
+
+class _StampedPose(NamedTuple):
+    stamp: Time
+    pose: tuple  # (x, y, yaw)
+
+
+def _pose_stamped(data: bytes) -> _StampedPose:
+    """The stamp and ground-plane pose of a geometry_msgs/PoseStamped's CDR bytes, read with
+    struct: rclpy's deserialization (a Python object per field) was a tenth of the viewer's
+    Python time per period. CDR: a 4-byte encapsulation header, then the stamp, the frame_id
+    (length, bytes, NUL), padding to 8 (counted from after the header), 7 doubles."""
+    if data[1] != 1:
+        raise ValueError("PoseStamped CDR: not little endian")
+    sec, nanosec, length = struct.unpack_from("<iII", data, 4)
+    offset = 16 + length
+    offset += -(offset - 4) % 8
+    x, y, _, qx, qy, qz, qw = struct.unpack_from("<7d", data, offset)
+    return _StampedPose(Time(sec=sec, nanosec=nanosec), (x, y, quaternion_to_yaw(Quaternion(x=qx, y=qy, z=qz, w=qw))))
+
+
+def _ignored(_data):
+    """The polled subscriptions' callback, never called: nobody spins their node."""
 
 
 # a point of the plan or a trail is drawn in many messages: made once (most of a scene's cost)
@@ -274,6 +347,38 @@ def _marker_array(shapes, stamp) -> MarkerArray:
     return out
 
 
+def _marker_tail() -> bytes:
+    """A Marker's CDR after its points, all empty: the same bytes from any 4-aligned offset (its
+    fields align to 4 at most), written once (12 small writes per marker were a third of
+    _marker_array_cdr's time)."""
+    out = bytearray()
+
+    def align(n):
+        out.extend(b"\x00" * (-len(out) % n))
+
+    def string(text):
+        align(4)
+        out.extend(struct.pack("<I", len(text) + 1) + text.encode() + b"\x00")
+
+    out.extend(struct.pack("<I", 0))  # colors
+    string("")  # texture_resource
+    align(4)
+    out.extend(struct.pack("<iI", 0, 0))  # texture: header stamp
+    string("")  # texture frame_id
+    string("")  # texture format
+    align(4)
+    out.extend(struct.pack("<II", 0, 0))  # texture data, uv_coordinates
+    string("")  # text
+    string("")  # mesh_resource
+    string("")  # mesh_file filename
+    align(4)
+    out.extend(struct.pack("<I?", 0, False))  # mesh_file data, mesh_use_embedded_materials
+    return bytes(out)
+
+
+_MARKER_TAIL = _marker_tail()
+
+
 def _marker_array_cdr(shapes, stamp) -> bytes:
     """_marker_array(shapes, stamp) as its CDR bytes (what rclpy would publish), written with
     struct: rclpy's conversion of the Python message (a Point object per trail position) took
@@ -306,19 +411,7 @@ def _marker_array_cdr(shapes, stamp) -> bytes:
             align(8)
             out.extend(np.asarray(points, dtype="<f8").tobytes())
         align(4)
-        out.extend(struct.pack("<I", 0))  # colors
-        string("")  # texture_resource
-        align(4)
-        out.extend(struct.pack("<iI", 0, 0))  # texture: header stamp
-        string("")  # texture frame_id
-        string("")  # texture format
-        align(4)
-        out.extend(struct.pack("<II", 0, 0))  # texture data, uv_coordinates
-        string("")  # text
-        string("")  # mesh_resource
-        string("")  # mesh_file filename
-        align(4)
-        out.extend(struct.pack("<I?", 0, False))  # mesh_file data, mesh_use_embedded_materials
+        out.extend(_MARKER_TAIL)
 
     drawn = _numbered(shapes)
     out.extend(struct.pack("<I", len(drawn) + 1))

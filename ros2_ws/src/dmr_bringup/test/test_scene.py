@@ -1,6 +1,8 @@
 import math
 
+import numpy as np
 import pytest
+from dmr_common.conversions import pose_msg, pose_tuple
 
 from dmr_bringup.scene import Scene, hitch_point
 from dmr_dynamics.model import DMRParams
@@ -95,6 +97,30 @@ def test_the_viewer_writes_the_markers_as_rclpy_would_serialize_them():
         scene.set_reference((t + 0.01, 0.2 * math.sin(t), 0.3))
         check(scene.shapes())
     assert any(len(s.points) == 20 for s in scene.shapes())  # the trails are full
+
+
+def test_the_viewer_reads_a_pose_from_its_cdr_as_rclpy_does():
+    """The viewer reads the mocap's PoseStamped from its CDR bytes itself: the stamp and (x, y,
+    yaw) as rclpy's deserialization and pose_tuple give them, for frame ids of every length
+    modulo the 8-byte alignment of the pose after them; a big-endian message is refused."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from dmr_bringup.viewer_node import _pose_stamped
+
+    rng = np.random.default_rng(3)
+    for length in range(12):
+        msg = PoseStamped()
+        msg.header.frame_id = "w" * length
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(rng.integers(0, 2**31)), int(rng.integers(0, 10**9))
+        msg.pose = pose_msg(*rng.normal(size=2), rng.uniform(-math.pi, math.pi))
+        msg.pose.position.z = float(rng.normal())
+        data = serialize_message(msg)
+        ours, theirs = _pose_stamped(data), deserialize_message(data, PoseStamped)
+        assert ours.stamp == theirs.header.stamp
+        assert ours.pose == pose_tuple(theirs.pose)
+    with pytest.raises(ValueError, match="little endian"):
+        _pose_stamped(b"\x00\x00" + data[2:])
 
 
 def test_the_reference_is_drawn_at_the_poses_stamp_even_on_the_polar_origin():

@@ -174,13 +174,18 @@ class DMRNode(Node):
             self._matched = not self.unmatched_inputs()
         return self._matched
 
+    def polled_inputs(self) -> list:
+        """Subscriptions this node takes from itself, outside the executor (the viewer's batches):
+        reported in the start handshake as its own."""
+        return []
+
     def unmatched_inputs(self) -> list[str]:
         return [s.topic_name for s in getattr(self, "_inputs", []) if s.get_publisher_count() == 0]
 
     def _report_matching(self):
         """Check at REPORT_FAST while the counts change, at REPORT_SLOW once they have held for a
         second (every wake of a node costs the loop time: this one is not on its path)."""
-        matched = handshake.counts(self.publishers, self.subscriptions)
+        matched = handshake.counts(self.publishers, [*self.subscriptions, *self.polled_inputs()])
         if matched != self._reported:
             self._reported, self._unchanged = matched, 0
             self._ready_pub.publish(handshake.report(self.get_name(), matched))
