@@ -217,7 +217,9 @@ def test_running_graph_matches_its_description(tmp_path, ros, wait_for):
         ours = set(TOPICS) - {CLOCK.name}
 
         def actual(query, name):
-            return {t for t, _ in query(name, "/")} & ours
+            # the viewer takes its periodic inputs on a node of its own, `viewer_inputs` (viewer_node)
+            names = [name, *(helper for helper in ros.get_node_names() if helper == f"{name}_inputs")]
+            return {t for node in names for t, _ in query(node, "/")} & ours
 
         def matches():
             try:

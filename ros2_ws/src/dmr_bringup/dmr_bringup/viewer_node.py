@@ -10,7 +10,8 @@ to what the scene needs (SCENE_INPUTS) and to the rest only while a client subsc
 beyond `client_backlog` (the SDK drops for that client); logging never blocks the graph.
 
 The scene's periodic inputs are taken in batches, every `poll_period` of wall time, from
-subscriptions outside the executor (on a node of their own that nobody spins), not one wake per
+subscriptions outside the executor (on a node of their own, `viewer_inputs`, that nobody spins;
+the viewer reports them in the start handshake as its own), not one wake per
 message: a wake of a process costs here about 0.3 ms of CPU whatever its callback does (a raw
 subscription with an empty callback, 100 Hz, on this host), and the viewer had three per period,
 beside the graph's critical path on the same two cores. The view lags by up to `poll_period`.

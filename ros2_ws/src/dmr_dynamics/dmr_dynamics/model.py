@@ -300,18 +300,12 @@ class DMRModel:
     def leader_pose(self, q):
         """(x1, y1, th1) from (1)-(2); q four floats, or four arrays of N states."""
         x2, y2, th2, th1 = q
-        xp = np if isinstance(th1, np.ndarray) else math
-        return (
-            x2 + self._h2 * xp.cos(th2) + self._h1 * xp.cos(th1),
-            y2 + self._h2 * xp.sin(th2) + self._h1 * xp.sin(th1),
-            th1,
-        )
+        return (ARRAY if isinstance(th1, np.ndarray) else SCALAR).leader_pose(x2, y2, th2, th1, self._k)
 
     def q_from_leader_pose(self, x1, y1, th1, th2):
         """q = (x2, y2, th2, th1) from the leader's pose and the follower's heading, (1)-(2);
         floats, or arrays of N states."""
-        xp = np if isinstance(th1, np.ndarray) else math
-        return (x1 - self._h2 * xp.cos(th2) - self._h1 * xp.cos(th1), y1 - self._h2 * xp.sin(th2) - self._h1 * xp.sin(th1), th2, th1)
+        return (ARRAY if isinstance(th1, np.ndarray) else SCALAR).q_from_leader_pose(x1, y1, th1, th2, self._k)
 
     def leader_velocity(self, q, z):
         """(v1, w1) from z: v1 = z1 / cos(th1 - th2), w1 = z2."""
@@ -393,19 +387,33 @@ class DMRModel:
             self._check_cos(closed.xp.cos(th1 - th2), th1 - th2)
         return closed.motor_rates(th2, th1, z1, z2, drive[0], drive[1], damping, coulomb, self._k)
 
-    def integrate(self, x, drive, damping: float, h: float, substeps: int, compiled: bool = True):
-        """`substeps` RK4 steps of h of motor_dynamics (coulomb 0, unchecked) for N states at once:
-        x (6, N), drive (2, N); returns the new (6, N). compiled: numba's kernel (`numba_kernels()`),
-        else the same RK4 step (`_rk4_once`) in numpy over the batch (the reference, equal to
-        rounding: see the tests)."""
-        if compiled:
-            x = np.ascontiguousarray(x, dtype=float)
-            dR, dL = (np.ascontiguousarray(d, dtype=float) for d in np.broadcast_arrays(drive[0], drive[1], x[0])[:2])
-            return numba_kernels().rk4_columns(x, dR, dL, float(damping), 0.0, float(h), int(substeps), self._k)
+    def integrate(self, x, drive, damping: float, h: float, substeps: int):
+        """`substeps` RK4 steps of h of motor_dynamics (coulomb 0, unchecked) for N states at once,
+        in numpy over the batch: x (6, N), drive (2, N); returns the new (6, N). The reference of
+        propagate_poses's kernel."""
         with np.errstate(all="ignore"):  # a state that diverges becomes non-finite (the caller weights it out)
             for _ in range(substeps):
                 x = x + np.stack(ARRAY.rk4_once(x[2], x[3], x[4], x[5], drive[0], drive[1], damping, 0.0, h, self._k)[:6])
         return x
+
+    def propagate_poses(self, pose, offsets, z, drive, damping: float, h: float, substeps: int, compiled: bool = True):
+        """N states from the leader pose `pose` (x1, y1, th1, th2) plus `offsets` (4, N) with
+        z (N, 2), through `substeps` RK4 steps of h (as `integrate`, drive (2, N)), back to the
+        leader's pose: (N, 6) rows (x1, y1, th1, th2, z1, z2). The particle filter's propagation;
+        compiled: one kernel from the pose to the pose (`_propagate_columns`), else
+        q_from_leader_pose, `integrate` and leader_pose in numpy (the reference; equal to
+        rounding, see the tests)."""
+        if compiled:
+            dR, dL = (np.ascontiguousarray(d, dtype=float) for d in np.broadcast_arrays(drive[0], drive[1], offsets[0])[:2])
+            return numba_kernels().propagate_columns(
+                np.asarray(pose, dtype=float), np.ascontiguousarray(offsets, dtype=float), np.ascontiguousarray(z, dtype=float),
+                dR, dL, float(damping), float(h), int(substeps), self._k,
+            )  # fmt: skip
+        x1, y1, th1, th2 = np.asarray(pose, dtype=float)[:, None] + offsets
+        state = self.integrate(np.stack([*self.q_from_leader_pose(x1, y1, th1, th2), z[:, 0], z[:, 1]]), drive, damping, h, substeps)
+        with np.errstate(all="ignore"):
+            x1, y1, th1 = self.leader_pose(state[:4])
+        return np.column_stack([x1, y1, th1, state[2], state[4], state[5]])
 
     def integrate_path(self, x, drive_right, drive_left, damping: float, coulomb: float, h: float, compiled: bool = True):
         """len(drive_right) RK4 steps of h of motor_dynamics (checked) from one state x (six
@@ -598,16 +606,32 @@ def _rk4_once(x2, x3, x4, x5, r, l, damping, coulomb, h, k):  # noqa: E741
     )
 
 
-def _rk4_columns(x, dR, dL, damping, coulomb, h, substeps, k):
-    """`substeps` RK4 steps of h of _motor_rates for each column of x (6, N), each with its own
-    drive (dR[i], dL[i]): DMRModel.integrate's kernel, meant compiled (a loop per state)."""
-    out = x.copy()
-    for i in range(x.shape[1]):
-        x0, x1, x2, x3, x4, x5 = out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i]
+def _q_from_leader_pose(x1, y1, th1, th2, k):
+    """q = (x2, y2, th2, th1) from the leader's pose and the follower's heading, (1)-(2)."""
+    return x1 - k.h2 * xp.cos(th2) - k.h1 * xp.cos(th1), y1 - k.h2 * xp.sin(th2) - k.h1 * xp.sin(th1), th2, th1  # noqa: F821
+
+
+def _leader_pose(x2, y2, th2, th1, k):
+    """(x1, y1, th1) from q, (1)-(2)."""
+    return x2 + k.h2 * xp.cos(th2) + k.h1 * xp.cos(th1), y2 + k.h2 * xp.sin(th2) + k.h1 * xp.sin(th1), th1  # noqa: F821
+
+
+def _propagate_columns(pose, offsets, z, dR, dL, damping, h, substeps, k):
+    """DMRModel.propagate_poses's kernel, meant compiled (a loop per state): state i from the
+    leader pose + offsets[:, i] and z[i], `substeps` RK4 steps of h under (dR[i], dL[i]), back to
+    the leader's pose; (N, 6)."""
+    n = offsets.shape[1]
+    out = np.empty((n, 6))
+    for i in range(n):
+        x0, x1, x2, x3 = _q_from_leader_pose(
+            pose[0] + offsets[0, i], pose[1] + offsets[1, i], pose[2] + offsets[2, i], pose[3] + offsets[3, i], k
+        )
+        x4, x5 = z[i, 0], z[i, 1]
         for _ in range(substeps):
-            i0, i1, i2, i3, i4, i5, _, _, _, _ = _rk4_once(x2, x3, x4, x5, dR[i], dL[i], damping, coulomb, h, k)
+            i0, i1, i2, i3, i4, i5, _, _, _, _ = _rk4_once(x2, x3, x4, x5, dR[i], dL[i], damping, 0.0, h, k)
             x0, x1, x2, x3, x4, x5 = x0 + i0, x1 + i1, x2 + i2, x3 + i3, x4 + i4, x5 + i5
-        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i] = x0, x1, x2, x3, x4, x5
+        out[i, 0], out[i, 1], out[i, 2] = _leader_pose(x0, x1, x2, x3, k)
+        out[i, 3], out[i, 4], out[i, 5] = x2, x4, x5
     return out
 
 
@@ -636,7 +660,16 @@ def _bind(xp, jit=None) -> types.SimpleNamespace:
     """The closed form's functions with `xp` bound (and each compiled by `jit`, if given)."""
     scope = {**globals(), "xp": xp}
     bound = types.SimpleNamespace(xp=xp)
-    for name in ("_terms", "_zdot_closed", "_motor_rates", "_rk4_once", "_rk4_columns", "_rk4_path"):
+    for name in (
+        "_terms",
+        "_zdot_closed",
+        "_motor_rates",
+        "_rk4_once",
+        "_rk4_path",
+        "_q_from_leader_pose",
+        "_leader_pose",
+        "_propagate_columns",
+    ):
         fn = types.FunctionType(globals()[name].__code__, scope, name)
         scope[name] = jit(fn) if jit else fn  # later functions call the bound earlier ones
         setattr(bound, name[1:], scope[name])
@@ -656,7 +689,7 @@ def numba_kernels() -> types.SimpleNamespace:
     import numba
 
     def jit(fn):
-        inline = "never" if fn.__name__ in ("_rk4_columns", "_rk4_path") else "always"
+        inline = "never" if fn.__name__ in ("_rk4_path", "_propagate_columns") else "always"
         return numba.njit(cache=True, error_model="numpy", inline=inline)(fn)
 
     return _bind(math, jit)
@@ -665,7 +698,5 @@ def numba_kernels() -> types.SimpleNamespace:
 def warm():
     """Compile (or load from numba's cache) the kernels for the types the filter and the plant call them with."""
     model = DMRModel()
-    x = np.zeros((6, 2))
-    x[4] = 0.1
-    model.integrate(x, np.ones((2, 2)), 0.01, 0.01, 1)
+    model.propagate_poses((0.0, 0.0, 0.0, 0.0), np.zeros((4, 2)), np.full((2, 2), 0.1), np.ones((2, 2)), 0.01, 0.01, 1)
     model.integrate_path([0.0, 0.0, 0.0, 0.0, 0.1, 0.0], [0.01, 0.01], [0.01, 0.01], 0.002, 0.006, 0.01, compiled=True)

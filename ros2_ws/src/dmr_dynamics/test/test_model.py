@@ -72,28 +72,37 @@ def test_batch_equals_scalar():
         )
 
 
-def test_numbas_kernel_integrates_as_the_numpy_reference_does():
-    """DMRModel.integrate compiled (numba) and not (numpy per RK4 stage): the same arithmetic in
-    the same order, so equal to rounding; a non-finite state stays so in both (the filter weights
-    it out), a state at the jack-knife ends the same in both."""
+def test_numbas_kernel_propagates_as_the_numpy_reference_does():
+    """DMRModel.propagate_poses compiled (numba, one loop per state from the pose to the pose)
+    and not (q_from_leader_pose, numpy per RK4 stage, leader_pose): the same arithmetic in the
+    same order, so equal to rounding; a non-finite state stays so in both (the filter weights it
+    out), a state at the jack-knife ends the same in both."""
     rng = np.random.default_rng(3)
     n = 300
-    th2 = rng.uniform(-np.pi, np.pi, n)
-    x = np.stack([rng.normal(size=n), rng.normal(size=n), th2, th2 + rng.uniform(-1.3, 1.3, n), *rng.normal(scale=0.4, size=(2, n))])
-    x[3, 0] = x[2, 0] + np.pi / 2  # cos(th1 - th2) = 6e-17: at the jack-knife
-    x[4, 1] = np.nan
+    pose = (0.4, -0.2, 0.3, 0.1)
+    offsets = np.stack([*rng.normal(scale=0.2, size=(2, n)), rng.uniform(-1.3, 1.3, n), rng.uniform(-np.pi, np.pi, n)])
+    offsets[2] = offsets[3] + pose[3] - pose[2] + rng.uniform(-1.3, 1.3, n)  # th1 - th2 within +-1.3 rad
+    offsets[2, 0] = offsets[3, 0] + pose[3] - pose[2] + np.pi / 2  # cos(th1 - th2) = 6e-17: at the jack-knife
+    z = rng.normal(scale=0.4, size=(n, 2))
+    z[1, 0] = np.nan
     drive = rng.normal(scale=0.05, size=(2, n))
     for params in PARAM_SETS:
         m = DMRModel(params)
         for h, substeps in ((0.1, 1), (0.02, 5)):
-            reference = m.integrate(x, drive, params.motor_damping, h, substeps, compiled=False)
-            kernel = m.integrate(x, drive, params.motor_damping, h, substeps, compiled=True)
+            reference = m.propagate_poses(pose, offsets, z, drive, params.motor_damping, h, substeps, compiled=False)
+            kernel = m.propagate_poses(pose, offsets, z, drive, params.motor_damping, h, substeps, compiled=True)
+            assert kernel.shape == reference.shape == (n, 6)
             np.testing.assert_allclose(kernel, reference, rtol=1e-12, atol=1e-12)  # NaN where NaN
-            assert np.all(np.isnan(kernel[:, 1]))
-            assert np.isfinite(kernel[:, 2:]).all(axis=0).mean() > 0.9 and not np.array_equal(kernel[:, 2:], x[:, 2:])
+            assert np.all(np.isnan(kernel[1, :]))
+            assert np.isfinite(kernel[2:]).all(axis=1).mean() > 0.9 and not np.array_equal(kernel[2:, 4:], z[2:])
+    # the pose conversions inside the kernel are (1)-(2): no time, no motion, the drawn poses back
+    still = m.propagate_poses(pose, offsets[:, 2:], np.zeros((n - 2, 2)), np.zeros((2, n - 2)), 0.0, 0.1, 1)
+    np.testing.assert_allclose(still[:, :4], np.asarray(pose) + offsets[:, 2:].T, atol=1e-12)
     # one drive for every state broadcasts, as in the numpy path
     np.testing.assert_allclose(
-        m.integrate(x[:, 2:], (0.02, -0.01), 0.01, 0.05, 2), m.integrate(x[:, 2:], (0.02, -0.01), 0.01, 0.05, 2, compiled=False), rtol=1e-12
+        m.propagate_poses(pose, offsets[:, 2:], z[2:], (0.02, -0.01), 0.01, 0.05, 2),
+        m.propagate_poses(pose, offsets[:, 2:], z[2:], (0.02, -0.01), 0.01, 0.05, 2, compiled=False),
+        rtol=1e-12,
     )
 
 

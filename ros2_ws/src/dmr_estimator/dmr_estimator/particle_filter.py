@@ -11,9 +11,10 @@ One step (`update`), for I particles at once (numpy, no loop over particles):
    well; only the velocities are really uncertain) and its own velocity, and is propagated through (6) and (9)
    over the sample period with the applied wheel voltages, each particle with its own back-EMF
    (tau = a V - c omega_wheel + b_i), by RK4 in `substeps`, plus process noise on (v1, w1).
-   The RK4 is DMRModel.integrate: numba's kernel (`compiled`, the default: 1.5-1.8x the whole
-   step, `./dmr bench estimator`) or numpy over the particles per stage (the reference; the
-   tests hold the two equal).
+   The propagation is DMRModel.propagate_poses, from the drawn poses to the predicted ones:
+   numba's kernel (`compiled`, the default; one loop per particle, the pose conversions (1)-(2)
+   inside it) or numpy over the particles per RK4 stage (the reference; the tests hold the two
+   equal). `./dmr bench estimator` prints both.
    b_i is a wheel-torque bias that each particle carries and the filter infers along with the
    velocities (a random walk): friction, a deadband or motor constants off their nominal values
    would otherwise pull every particle to the model's wrong steady speed, faster than any
@@ -70,6 +71,7 @@ are reinitialised around the measurement (counted too).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from dataclasses import dataclass, replace
@@ -122,7 +124,7 @@ class PFConfig:
     reacquire_frames: int = 3  # consecutive rejected poses that agree with each other: a new track there
     converged_std_v: float = 0.05  # m/s: after a loss, tracking resumes once the std of v1 is below this
     converge_first: bool = False  # the first track waits for that too (a respawned estimator: the robots are moving)
-    compiled: bool = True  # propagate with numba's kernel (DMRModel.integrate); False: the numpy reference
+    compiled: bool = True  # numba's kernels: the propagation (DMRModel.propagate_poses), the resampling; False: the numpy reference
 
     def __post_init__(self):
         if not (isinstance(self.particles, int) and self.particles >= 2):
@@ -205,6 +207,53 @@ def systematic_indices(weights, rng, stratified=False):
     cumulative = np.cumsum(weights)
     cumulative[-1] = 1.0
     return np.searchsorted(cumulative, positions)
+
+
+def _resampled(weights, offsets, z, bias, delay, normals, roughening, scale):
+    """ParticleFilter._resample's systematic / stratified path as one loop, meant compiled
+    (`_resample_kernel`): the same arithmetic in the same order as systematic_indices (the
+    positions (k + offsets[k]) / I against the running sum of the weights, its last entry 1, the
+    first entry not below each position: numpy's searchsorted) and the roughening ((roughening *
+    spread) * scale * normals), so equal to the numpy path bit for bit. Returns the resampled
+    (z, bias, delay)."""
+    n = len(weights)
+    cumulative = np.empty(n)
+    total = 0.0
+    for i in range(n):
+        total += weights[i]
+        cumulative[i] = total
+    cumulative[n - 1] = 1.0
+    new_z, new_bias, new_delay = np.empty_like(z), np.empty_like(bias), np.empty_like(delay)
+    i = 0
+    for k in range(n):
+        position = (k + offsets[k]) / n
+        while i < n - 1 and cumulative[i] < position:
+            i += 1
+        new_z[k, 0], new_z[k, 1] = z[i, 0], z[i, 1]
+        new_bias[k, 0], new_bias[k, 1] = bias[i, 0], bias[i, 1]
+        new_delay[k] = delay[i]
+    if roughening > 0:
+        for j in range(2):
+            factor = roughening * (new_z[:, j].max() - new_z[:, j].min()) * scale
+            for k in range(n):
+                new_z[k, j] += factor * normals[k, j]
+    return new_z, new_bias, new_delay
+
+
+@functools.cache
+def _resample_kernel():
+    """_resampled compiled by numba (cache=True: `warm` compiles it at install, beside this file)."""
+    import numba
+
+    return numba.njit(cache=True, error_model="numpy")(_resampled)
+
+
+def warm():
+    """Compile (or load from numba's cache) the filter's kernels: the model's and the resampling."""
+    from dmr_dynamics.model import warm as warm_model
+
+    warm_model()
+    _resample_kernel()(np.full(2, 0.5), np.zeros(2), np.zeros((2, 2)), np.zeros((2, 2)), np.zeros(2), np.zeros((2, 2)), 0.02, 0.7)
 
 
 class ParticleFilter:
@@ -353,8 +402,6 @@ class ParticleFilter:
         jitter = self.rng.standard_normal((4, n)) * np.array(
             [[cfg.position_std], [cfg.position_std], [cfg.sigma_heading], [cfg.sigma_heading]]
         )
-        x1, y1, th1, th2 = np.asarray(pose)[:, None] + jitter
-        state = np.stack([*m.q_from_leader_pose(x1, y1, th1, th2), self.z[:, 0], self.z[:, 1]])
         # The hitch angle relaxes with time constant h2 / v1: RK4 needs sub-steps well below it.
         v_max = float(np.max(np.abs(self.z[:, 0]))) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
         # h v / h2 <= 1: accurate, well inside RK4 stability. Capped: a particle faster than the cap
@@ -362,10 +409,8 @@ class ParticleFilter:
         # overflowed); under-stepped, it goes non-finite and loses its weight below.
         substeps = min(max(cfg.substeps, math.ceil(dt * v_max / p.h2)), MAX_SUBSTEPS)
         # unchecked: a particle that diverges or reaches the jack-knife becomes non-finite and loses its weight
-        state = m.integrate(state, drive, p.motor_damping, dt / substeps, substeps, compiled=cfg.compiled)
-        with np.errstate(all="ignore"):
-            x1, y1, th1 = m.leader_pose(state[:4])
-        return np.column_stack([x1, y1, th1, state[2]]), state[4:].T.copy()
+        out = m.propagate_poses(pose, jitter, self.z, drive, p.motor_damping, dt / substeps, substeps, compiled=cfg.compiled)
+        return out[:, :4], out[:, 4:]
 
     def _step(self, t, pose, seen, voltage, measured):
         """Predict, gate the measured pose against the prediction, weight, resample. Returns which
@@ -592,6 +637,16 @@ class ParticleFilter:
     def _resample(self):
         cfg = self.config
         n = len(self.z)
+        if cfg.compiled and cfg.resampler != "multinomial":
+            # the same draws in the same order as below, the rest in one kernel
+            offsets = self.rng.random(n) if cfg.resampler == "stratified" else np.full(n, self.rng.random())
+            normals = self.rng.standard_normal(self.z.shape) if cfg.roughening > 0 else np.zeros(self.z.shape)
+            self.z, self.bias, self.delay_share = _resample_kernel()(
+                self.weights, offsets, np.ascontiguousarray(self.z), self.bias, self.delay_share, normals, cfg.roughening, n ** (-0.5)
+            )
+            self.weights = np.full(n, 1.0 / n)
+            self.stats["resampled"] += 1
+            return
         if cfg.resampler == "multinomial":
             idx = self.rng.choice(n, size=n, p=self.weights)
         else:

@@ -113,6 +113,30 @@ def test_numbas_kernel_gives_the_numpy_references_estimates():
         np.testing.assert_allclose(runs[0], runs[1], rtol=1e-9, atol=1e-12)
 
 
+def test_the_compiled_resampling_is_the_numpy_one_bit_for_bit():
+    """The resampling's kernel against the numpy path, systematic and stratified, with and
+    without roughening, weights from even to nearly degenerate: the same particles, biases and
+    delay shares to the bit, and the random stream left at the same place."""
+    rng = np.random.default_rng(5)
+    n = 200
+    for resampler in ("systematic", "stratified"):
+        for roughening in (0.0, 0.02):
+            for sharpness in (0.0, 1.0, 30.0):
+                weights = np.exp(-sharpness * rng.random(n))
+                states = rng.normal(size=(n, 2)), rng.normal(scale=0.005, size=(n, 2)), rng.random(n)
+                results = []
+                for compiled in (True, False):
+                    pf = ParticleFilter(config=PFConfig(compiled=compiled, resampler=resampler, roughening=roughening), seed=11)
+                    pf.weights = weights / weights.sum()
+                    pf.z, pf.bias, pf.delay_share = (a.copy() for a in states)
+                    pf._resample()
+                    results.append((pf.z, pf.bias, pf.delay_share, pf.weights, pf.rng.random()))
+                for ours, theirs in zip(*results):
+                    assert np.array_equal(ours, theirs)
+                if sharpness > 1 and roughening == 0:  # a few heavy particles were duplicated
+                    assert len({tuple(row) for row in results[0][0]}) < n / 2
+
+
 def test_bad_inputs_never_give_nan():
     plant = Plant(z0=(0.15, 0.05))
     pf = ParticleFilter(seed=2)
