@@ -73,7 +73,8 @@ def reference_sample(t, x, y, th1, v1, w1, v1_dot, w1_dot, th2, w2, origin) -> R
 def follower_yaw_rate(v1, w1, th1, th2, h1: float, h2: float):
     """w2 by the hitch kinematics (3): (v1 sin(th1 - th2) - h1 w1 cos(th1 - th2)) / h2 (numbers or arrays)."""
     d = th1 - th2
-    return (v1 * np.sin(d) - h1 * w1 * np.cos(d)) / h2
+    xp = np if isinstance(d, np.ndarray) else math  # math on floats: the plan's integration calls it 16,000 times
+    return (v1 * xp.sin(d) - h1 * w1 * xp.cos(d)) / h2
 
 
 def carried(ref: RefSample, dt: float, h1: float, h2: float, origin) -> RefSample:
@@ -140,16 +141,19 @@ class Trajectory:
         t = self._grid
         _, _, th1, v, w, _, _ = self.leader(t)
         mid = self.leader(0.5 * (t[1:] + t[:-1]))
-        th2 = np.empty_like(t)
-        th2[0] = th1[0]  # the plan starts aligned
-        for k in range(len(t) - 1):  # RK4 with the path evaluated exactly at the stage times
-            h = t[k + 1] - t[k]
-            a = th2[k]
-            k1 = self._w2(th1[k], a, v[k], w[k])
-            k2 = self._w2(mid[2][k], a + 0.5 * h * k1, mid[3][k], mid[4][k])
-            k3 = self._w2(mid[2][k], a + 0.5 * h * k2, mid[3][k], mid[4][k])
-            k4 = self._w2(th1[k + 1], a + h * k3, v[k + 1], w[k + 1])
-            th2[k + 1] = a + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        # the loop on Python floats (lists), numpy's scalars cost several times more per operation
+        tl, th1l, vl, wl = t.tolist(), th1.tolist(), v.tolist(), w.tolist()
+        mid_th1, mid_v, mid_w = mid[2].tolist(), mid[3].tolist(), mid[4].tolist()
+        th2l = [th1l[0]]  # the plan starts aligned
+        for k in range(len(tl) - 1):  # RK4 with the path evaluated exactly at the stage times
+            h = tl[k + 1] - tl[k]
+            a = th2l[k]
+            k1 = self._w2(th1l[k], a, vl[k], wl[k])
+            k2 = self._w2(mid_th1[k], a + 0.5 * h * k1, mid_v[k], mid_w[k])
+            k3 = self._w2(mid_th1[k], a + 0.5 * h * k2, mid_v[k], mid_w[k])
+            k4 = self._w2(th1l[k + 1], a + h * k3, vl[k + 1], wl[k + 1])
+            th2l.append(a + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+        th2 = np.array(th2l)
         # th1 unwrapped on the grid so that th1 - th2 is continuous
         th1u = np.unwrap(th1)
         th2 += th1u[0] - th1[0]
