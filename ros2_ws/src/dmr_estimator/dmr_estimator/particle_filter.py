@@ -386,7 +386,7 @@ class ParticleFilter:
 
     # ------------------------------------------------------------------ the filter
     def _propagate(self, pose, voltage, dt):
-        """(6) + (9) for all particles from `pose` over dt: returns (pose_i (I, 4), z (I, 2))."""
+        """(6) + (9) for all particles from `pose` over dt: returns (I, 6), the predicted pose_i and z_i."""
         cfg, p, m = self.config, self.params, self.model
         n = len(self.z)
         lim = p.voltage_limit
@@ -409,8 +409,7 @@ class ParticleFilter:
         # overflowed); under-stepped, it goes non-finite and loses its weight below.
         substeps = min(max(cfg.substeps, math.ceil(dt * v_max / p.h2)), MAX_SUBSTEPS)
         # unchecked: a particle that diverges or reaches the jack-knife becomes non-finite and loses its weight
-        out = m.propagate_poses(pose, jitter, self.z, drive, p.motor_damping, dt / substeps, substeps, compiled=cfg.compiled)
-        return out[:, :4], out[:, 4:]
+        return m.propagate_poses(pose, jitter, self.z, drive, p.motor_damping, dt / substeps, substeps, compiled=cfg.compiled)
 
     def _step(self, t, pose, seen, voltage, measured):
         """Predict, gate the measured pose against the prediction, weight, resample. Returns which
@@ -418,7 +417,8 @@ class ParticleFilter:
         cfg = self.config
         n = len(self.z)
         dt = t - self._t
-        predicted_pose, z = self._propagate(self._pose, voltage, dt)
+        propagated = self._propagate(self._pose, voltage, dt)  # (I, 6): the pose, then z
+        predicted_pose, z = propagated[:, :4], propagated[:, 4:]
         # process noise on (v1, w1), expressed on z at the predicted hitch angle
         c = np.cos(predicted_pose[:, 2] - predicted_pose[:, 3])
         q_v, q_w = np.sqrt(np.array([cfg.process_v, cfg.process_w]) ** 2 + self._extra_q)
@@ -429,7 +429,7 @@ class ParticleFilter:
             self.delay_share = np.clip(self.delay_share + cfg.delay_walk * self.rng.standard_normal(n), 0.0, 1.0)
         self._previous_voltage = np.asarray(voltage, dtype=float)
         # particles that diverged or reached the jack-knife get no weight (and are resampled away)
-        good = np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(predicted_pose), axis=1) & (np.abs(c) > JACKKNIFE_COS_MIN)
+        good = np.isfinite(propagated).all(axis=1) & (np.abs(c) > JACKKNIFE_COS_MIN)
         self.stats["particles lost"] += int(n - good.sum())
         if not good.any():
             self.stats["recovered: every particle lost"] += 1
@@ -488,15 +488,24 @@ class ParticleFilter:
         its own spread, that it moved (by 3 std + 1 mm, 1 mrad) is a frozen tracker, not a
         measurement: mocap noise never repeats itself. Counted as unseen; a robot that really
         stands still (or a filter not yet sure that it moves) predicts no such motion."""
-        stale = np.zeros(2, dtype=bool)
-        previous, self._last_measured = self._last_measured, np.where(np.array([seen[0]] * 3 + [seen[1]]), pose, np.nan)
+        # on floats: four numbers per body, where numpy's per-call cost was most of this check's
+        x, y, th1, th2 = pose.tolist()
+        nan = math.nan
+        previous, self._last_measured = self._last_measured, ((x, y, th1) if seen[0] else (nan,) * 3) + ((th2,) if seen[1] else (nan,))
         if previous is None:
-            return stale
-        moved = predicted - self._pose
-        same = np.abs(np.concatenate([pose[:2] - previous[:2], wrap_angle(pose[2:] - previous[2:])])) < 1e-12  # headings come unwrapped
-        tol = 1e-3 + 3 * np.sqrt([spread[0] + spread[1], spread[2], spread[3]])
-        stale[0] = seen[0] and same[:3].all() and (math.hypot(moved[0], moved[1]) > tol[0] or abs(moved[2]) > tol[1])
-        stale[1] = seen[1] and same[3] and abs(moved[3]) > tol[2]
+            return np.zeros(2, dtype=bool)
+        moved = [a - b for a, b in zip(predicted.tolist(), self._pose.tolist())]
+        s0, s1, s2, s3 = spread.tolist()
+        same = [abs(x - previous[0]) < 1e-12, abs(y - previous[1]) < 1e-12]
+        same += [abs(wrap_angle(a - b)) < 1e-12 for a, b in ((th1, previous[2]), (th2, previous[3]))]  # headings come unwrapped
+        stale = np.array(
+            [
+                seen[0]
+                and all(same[:3])
+                and (math.hypot(moved[0], moved[1]) > 1e-3 + 3 * math.sqrt(s0 + s1) or abs(moved[2]) > 1e-3 + 3 * math.sqrt(s2)),
+                seen[1] and same[3] and abs(moved[3]) > 1e-3 + 3 * math.sqrt(s3),
+            ]
+        )
         for body, name in ((0, "leader"), (1, "follower")):
             if stale[body]:
                 self.stats[f"stale: {name} pose repeated"] += 1
@@ -512,14 +521,16 @@ class ParticleFilter:
         ok = np.ones(2, dtype=bool)
         if not cfg.innovation_gate:
             return ok
-        d = np.where(np.array([seen[0]] * 3 + [seen[1]]), pose - predicted, 0.0)
-        d[2:] = wrap_angle(d[2:])
+        # on floats, as _repeated
+        d = [a - b for a, b in zip(pose.tolist(), predicted.tolist())]
+        d = [*(d[:2] if seen[0] else (0.0, 0.0)), wrap_angle(d[2]) if seen[0] else 0.0, wrap_angle(d[3]) if seen[1] else 0.0]
+        s0, s1, s2, s3 = spread.tolist()
         k, sp, sh = cfg.gate_sigmas, cfg.position_std, cfg.sigma_heading
-        heading_tol = k * np.sqrt(spread[2:] + sh**2) + cfg.gate_heading
         ok[0] = (
-            math.hypot(d[0], d[1]) <= k * math.sqrt(spread[0] + spread[1] + 2 * sp**2) + cfg.gate_position and abs(d[2]) <= heading_tol[0]
+            math.hypot(d[0], d[1]) <= k * math.sqrt(s0 + s1 + 2 * sp**2) + cfg.gate_position
+            and abs(d[2]) <= k * math.sqrt(s2 + sh**2) + cfg.gate_heading
         )
-        ok[1] = abs(d[3]) <= heading_tol[1]
+        ok[1] = abs(d[3]) <= k * math.sqrt(s3 + sh**2) + cfg.gate_heading
         for body, name in ((0, "leader"), (1, "follower")):
             if seen[body] and not ok[body]:
                 self.stats[f"gated: {name}"] += 1
@@ -665,7 +676,7 @@ class ParticleFilter:
         if self._mean is None:  # (re)initialised this step: the estimate is the particles' spread
             self._estimate_from(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
         mean, cov = self._mean, self._cov
-        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):  # belt and braces: never emit NaN
+        if not all(map(math.isfinite, (*mean.tolist(), *cov.ravel().tolist()))):  # belt and braces: never emit NaN
             self.stats["recovered: non-finite estimate"] += 1
             self._initialise(self._pose, None)
             self._estimate_from(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
@@ -673,7 +684,7 @@ class ParticleFilter:
         if self._lost and all(used) and self._candidate is None and math.sqrt(max(cov[0, 0], 0.0)) <= self.config.converged_std_v:
             self._lost = False
             self.stats["resumed"] += 1
-        pose = tuple(float(x) for x in self._pose)
+        pose = tuple(self._pose.tolist())
         used = tuple(bool(u) for u in used)
         self.last = Estimate(float(t), float(mean[0]), float(mean[1]), cov.copy(), accepted, reason, pose, used, not self._lost)
         self._mean = None
