@@ -74,6 +74,26 @@ def test_fast_mode_is_deterministic_in_one_process_or_many(fast_runs):
         assert len(a) > 150 and a == b, topic.name
 
 
+def test_lockstep_is_the_same_run_while_both_cores_are_busy(fast_runs, tmp_path):
+    """Two processes keep both cores busy (a busy loop each, at the graph's own priority) while
+    a 5 s lockstep run of the same scenario and seed starts and runs: its every period, period 0
+    first, is the 20 s run's to the byte (fast_runs, without them), on every data topic. The plan
+    of a shorter run is the same over its time (the follower's heading integrates on the same
+    0.01 s grid, and its spline is local)."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        result, bags = launch(tmp_path, "--fast", "--duration", "5", domain_offset=9)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    for topic in (TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE, REFERENCE):
+        loaded = [data for _, _, data, _ in read_messages(bags[0], [topic.name])]
+        quiet = [data for _, _, data, _ in read_messages(fast_runs[0][1], [topic.name])]
+        assert len(loaded) == 51 and loaded == quiet[:51], topic.name  # periods 0..50, none lost, none different
+
+
 def test_lockstep_has_one_voltage_and_one_reference_per_period(fast_runs):
     """The estimator steps on the voltage stamped with each period: one each (the bridge's opening
     frame, published with the clock before /clock, read as a second period 0 and made a replay of
