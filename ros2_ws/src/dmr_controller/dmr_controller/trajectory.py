@@ -13,6 +13,7 @@ saying which assumption fails, when, and by how much.
 
 from __future__ import annotations
 
+import bisect
 import inspect
 import math
 from dataclasses import dataclass
@@ -103,6 +104,35 @@ def carried(ref: RefSample, dt: float, h1: float, h2: float, origin) -> RefSampl
     return reference_sample(ref.t + dt, float(x), float(y), float(th1), v1, w1, ref.v1_dot, ref.w1_dot, float(th2), w2, origin)
 
 
+class Hermite:
+    """The cubic Hermite interpolant of the values y and slopes dy at the knots t (increasing),
+    extrapolating with the end pieces: scipy's CubicHermiteSpline (a test holds the two equal),
+    without scipy's import, 0.7 s of CPU in every planner start and every `./dmr simulate`, and
+    with a float path for the one sample per period (scipy's call cost 30 us of it)."""
+
+    def __init__(self, t, y, dy):
+        self.t, self.y, self.dy = (np.asarray(a, dtype=float) for a in (t, y, dy))
+        self._knots, self._y, self._dy = self.t.tolist(), self.y.tolist(), self.dy.tolist()
+
+    def __call__(self, x):
+        if np.ndim(x) == 0:
+            k = min(max(bisect.bisect_right(self._knots, float(x)) - 1, 0), len(self._knots) - 2)
+            t0, h = self._knots[k], self._knots[k + 1] - self._knots[k]
+            return self._piece(float(x) - t0, h, self._y[k], self._y[k + 1], self._dy[k], self._dy[k + 1])
+        x = np.asarray(x, dtype=float)
+        k = np.clip(np.searchsorted(self.t, x, side="right") - 1, 0, len(self.t) - 2)
+        h = self.t[k + 1] - self.t[k]
+        return self._piece(x - self.t[k], h, self.y[k], self.y[k + 1], self.dy[k], self.dy[k + 1])
+
+    @staticmethod
+    def _piece(d, h, y0, y1, m0, m1):
+        """The cubic through (0, y0) and (h, y1) with slopes m0, m1, at d (numbers or arrays)."""
+        slope = (y1 - y0) / h
+        c2 = (3 * slope - 2 * m0 - m1) / h
+        c3 = (m0 + m1 - 2 * slope) / (h * h)
+        return y0 + d * (m0 + d * (c2 + d * c3))
+
+
 class Trajectory:
     """Base: subclasses define `_path(t)` -> (x, y, x', y', x'', y'', x''', y''') for arrays t."""
 
@@ -157,9 +187,7 @@ class Trajectory:
         # th1 unwrapped on the grid so that th1 - th2 is continuous
         th1u = np.unwrap(th1)
         th2 += th1u[0] - th1[0]
-        from scipy.interpolate import CubicHermiteSpline  # here: 0.7 s to import, and most nodes never build a plan
-
-        self._th2 = CubicHermiteSpline(t, th2, self._w2(th1u, th2, v, w))
+        self._th2 = Hermite(t, th2, self._w2(th1u, th2, v, w))
 
     # -------------------------------------------------------------- samples
     def sample(self, t: float) -> RefSample:

@@ -57,6 +57,23 @@ def test_violating_plans_are_refused(traj, message):
         traj.check_plan()
 
 
+def test_the_follower_headings_interpolant_is_scipys_cubic_hermite():
+    """trajectory.Hermite against scipy's CubicHermiteSpline on uneven knots: at the knots, between
+    them and beyond the ends (the end pieces extended), for an array of times and one at a time."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    from dmr_controller.trajectory import Hermite
+
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.005, 0.02, 60))
+    y, dy = rng.normal(size=60), rng.normal(scale=5.0, size=60)
+    ours, scipys = Hermite(t, y, dy), CubicHermiteSpline(t, y, dy)
+    x = np.concatenate([t, rng.uniform(t[0] - 0.03, t[-1] + 0.03, 400)])
+    np.testing.assert_allclose(ours(x), scipys(x), rtol=0, atol=1e-12)
+    np.testing.assert_allclose([ours(float(v)) for v in x], scipys(x), rtol=0, atol=1e-12)
+    assert ours(t[7]) == y[7]  # through its knots
+
+
 def test_make_trajectory_validates_keys():
     traj = make_trajectory({"type": "line", "speed": 0.3, "polar_origin": [-1, -1]}, 10, 0.05, 0.05)
     assert traj.sample(1.0).v1 == pytest.approx(0.3) and traj.origin == (-1.0, -1.0)
