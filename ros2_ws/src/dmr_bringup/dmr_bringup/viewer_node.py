@@ -36,7 +36,7 @@ from typing import NamedTuple
 import foxglove
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from dmr_common.conversions import quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
 from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.rate import RateSchedule
@@ -51,6 +51,7 @@ from dmr_common.topics import (
     TRACKING_ERROR,
     TRAJECTORY,
     WORLD_FRAME,
+    WRITER_HISTORY,
 )
 from foxglove import messages as fg
 from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3Stamped
@@ -65,7 +66,9 @@ from .graph import BY_NAME
 from .scene import Scene
 
 SCENE_INPUTS = BY_NAME["viewer"].subscribes  # leader and follower pose, reference, plan
-POLLED_DEPTH = 100  # messages a polled input holds between two batches (a viewer stalled beyond that skips: the graph never waits)
+# messages a polled input holds between two batches, as many as a writer keeps (a viewer stalled
+# beyond that skips; the graph never waits)
+POLLED_DEPTH = WRITER_HISTORY
 SCENE_CHANNEL = "/dmr/scene"
 TRANSFORMS_CHANNEL = "/tf"
 VIEW_REQUEST_POLL = 0.1  # s between looks at what the clients want (their subscribe / unsubscribe)
@@ -198,8 +201,8 @@ class Viewer(DMRNode):
         if role == "plan":
             self._on_plan(deserialize_message(data, topic.msg_class))
         elif role == "reference":
-            msg = deserialize_message(data, topic.msg_class)
-            for step in self.sync.add(role, stamp_seconds(msg.header.stamp), msg):
+            reference = _reference_cdr(data)
+            for step in self.sync.add(role, stamp_seconds(reference.stamp), reference):
                 self._draw(step.trigger, step.inputs["follower"], step.inputs["reference"])
         elif role is not None:
             pose = _pose_stamped(data)
@@ -226,8 +229,8 @@ class Viewer(DMRNode):
     def _draw(self, leader, follower, reference):
         self.scene.set_poses(leader.pose, follower.pose if follower is not None else None)
         stamp = leader.stamp
-        if reference is not None and reference.points:
-            self.scene.set_reference_point(reference.points[0], stamp_seconds(stamp) - stamp_seconds(reference.header.stamp))
+        if reference is not None and reference.point is not None:
+            self.scene.set_reference_point(reference.point, stamp_seconds(stamp) - stamp_seconds(reference.stamp))
         shapes = None
         # every markers_period of stamp time (the trails carry what lies between; the markers were
         # a quarter of the viewer's cost in the loop)
@@ -287,6 +290,96 @@ def _pose_stamped(data: bytes) -> _StampedPose:
     offset += -(offset - 4) % 8
     x, y, _, qx, qy, qz, qw = struct.unpack_from("<7d", data, offset)
     return _StampedPose(Time(sec=sec, nanosec=nanosec), (x, y, quaternion_to_yaw(Quaternion(x=qx, y=qy, z=qz, w=qw))))
+
+
+class _Vector(NamedTuple):
+    x: float
+    y: float
+    z: float
+
+
+class _Quaternion(NamedTuple):
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class _Transform(NamedTuple):
+    translation: _Vector
+    rotation: _Quaternion
+
+
+class _Twist(NamedTuple):
+    linear: _Vector
+    angular: _Vector
+
+
+class _Point(NamedTuple):
+    """A MultiDOFJointTrajectoryPoint's fields as dmr_controller.messages.from_point reads them."""
+
+    transforms: list
+    velocities: list
+    accelerations: list
+    time_from_start: Duration
+
+
+class _StampedPoint(NamedTuple):
+    stamp: Time
+    point: _Point | None  # the first point; None: the message has none
+
+
+def _reference_cdr(data: bytes) -> _StampedPoint:
+    """The stamp and first point of a trajectory_msgs/MultiDOFJointTrajectory's CDR bytes, read
+    with struct as _pose_stamped (rclpy built a Python object for each of the point's 38 numbers:
+    a fifth of the viewer's Python time per period). CDR: the header (stamp, frame_id), the joint
+    names (a count, then each string), the points (a count; each point's transforms, velocities
+    and accelerations as a count and 7 or 6 doubles each, aligned to 8 from after the 4-byte
+    encapsulation header; then time_from_start)."""
+    if data[1] != 1:
+        raise ValueError("MultiDOFJointTrajectory CDR: not little endian")
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    offset = 12
+
+    def align(n):
+        nonlocal offset
+        offset += -(offset - 4) % n
+
+    def count():
+        nonlocal offset
+        align(4)
+        (n,) = struct.unpack_from("<I", data, offset)
+        offset += 4
+        return n
+
+    def doubles(n):
+        nonlocal offset
+        align(8)
+        values = struct.unpack_from(f"<{n}d", data, offset)
+        offset += 8 * n
+        return values
+
+    length = count()  # frame_id: its length, then its bytes (not `offset += count()`: count moves offset)
+    offset += length
+    for _ in range(count()):  # the joint names, each so
+        length = count()
+        offset += length
+    if count() == 0:
+        return _StampedPoint(Time(sec=sec, nanosec=nanosec), None)
+    transforms = []
+    for _ in range(count()):
+        v = doubles(7)
+        transforms.append(_Transform(_Vector(*v[:3]), _Quaternion(*v[3:])))
+    twists = []
+    for _ in range(2):  # velocities, then accelerations
+        twists.append([])
+        for _ in range(count()):
+            v = doubles(6)
+            twists[-1].append(_Twist(_Vector(*v[:3]), _Vector(*v[3:])))
+    align(4)
+    duration_sec, duration_nanosec = struct.unpack_from("<iI", data, offset)
+    point = _Point(transforms, *twists, Duration(sec=duration_sec, nanosec=duration_nanosec))
+    return _StampedPoint(Time(sec=sec, nanosec=nanosec), point)
 
 
 def _ignored(_data):

@@ -123,6 +123,33 @@ def test_the_viewer_reads_a_pose_from_its_cdr_as_rclpy_does():
         _pose_stamped(b"\x00\x00" + data[2:])
 
 
+def test_the_viewer_reads_a_reference_from_its_cdr_as_rclpy_does():
+    """The viewer reads /dmr/reference's stamp and first point from the CDR bytes itself: the
+    controller's reference sample from it (from_point) is the one from rclpy's deserialization, for
+    frame ids and joint names of every length modulo the alignment; a message without points
+    gives no point."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from dmr_bringup.viewer_node import _reference_cdr
+    from dmr_controller.messages import from_point, to_point
+    from dmr_controller.trajectory import make_trajectory
+
+    traj = make_trajectory({"type": "sinusoid", "speed": 0.15, "polar_origin": [-2.0, 0.0]}, 20.0, 0.05, 0.07)
+    for k in range(9):
+        msg = MultiDOFJointTrajectory()
+        msg.header.frame_id = "w" * k
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + k, 1000 * k
+        msg.joint_names = ["j" * (k + j) for j in range(k % 3)]
+        msg.points = [to_point(traj.sample(0.7 * k + 0.01 * j), 0.05, 0.07) for j in range(1 + k % 2)]
+        data = serialize_message(msg)
+        ours, theirs = _reference_cdr(data), deserialize_message(data, MultiDOFJointTrajectory)
+        assert ours.stamp == theirs.header.stamp
+        assert from_point(ours.point, (-2.0, 0.0)) == from_point(theirs.points[0], (-2.0, 0.0))
+    msg.points = []
+    assert _reference_cdr(serialize_message(msg)).point is None
+
+
 def test_the_reference_is_drawn_at_the_poses_stamp_even_on_the_polar_origin():
     """A reference point a period older than the poses is carried to their stamp (what the
     controller tracks); one on the polar origin, where its polar rates divide by zero, or one
