@@ -54,7 +54,7 @@ from dmr_common.topics import (
     WRITER_HISTORY,
 )
 from foxglove import messages as fg
-from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3Stamped
+from geometry_msgs.msg import Point, PoseStamped, Vector3Stamped
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
@@ -273,6 +273,19 @@ class Viewer(DMRNode):
             self._inputs_node.destroy_node()
 
 
+class _Vector(NamedTuple):
+    x: float
+    y: float
+    z: float
+
+
+class _Quaternion(NamedTuple):
+    x: float
+    y: float
+    z: float
+    w: float
+
+
 class _StampedPose(NamedTuple):
     stamp: Time
     pose: tuple  # (x, y, yaw)
@@ -289,20 +302,7 @@ def _pose_stamped(data: bytes) -> _StampedPose:
     offset = 16 + length
     offset += -(offset - 4) % 8
     x, y, _, qx, qy, qz, qw = struct.unpack_from("<7d", data, offset)
-    return _StampedPose(Time(sec=sec, nanosec=nanosec), (x, y, quaternion_to_yaw(Quaternion(x=qx, y=qy, z=qz, w=qw))))
-
-
-class _Vector(NamedTuple):
-    x: float
-    y: float
-    z: float
-
-
-class _Quaternion(NamedTuple):
-    x: float
-    y: float
-    z: float
-    w: float
+    return _StampedPose(Time(sec=sec, nanosec=nanosec), (x, y, quaternion_to_yaw(_Quaternion(qx, qy, qz, qw))))
 
 
 class _Transform(NamedTuple):

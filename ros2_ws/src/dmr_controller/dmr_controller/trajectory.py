@@ -106,9 +106,9 @@ def carried(ref: RefSample, dt: float, h1: float, h2: float, origin) -> RefSampl
 
 class Hermite:
     """The cubic Hermite interpolant of the values y and slopes dy at the knots t (increasing),
-    extrapolating with the end pieces: scipy's CubicHermiteSpline (a test holds the two equal),
-    without scipy's import, 0.7 s of CPU in every planner start and every `./dmr simulate`, and
-    with a float path for the one sample per period (scipy's call cost 30 us of it)."""
+    extrapolating with the end pieces: scipy's CubicHermiteSpline (a test holds the two equal)
+    without scipy.interpolate's import, 0.4-0.6 s of CPU in every planner start (a waypoint plan
+    still takes scipy's CubicSpline); a float path for the one sample per period."""
 
     def __init__(self, t, y, dy):
         self.t, self.y, self.dy = (np.asarray(a, dtype=float) for a in (t, y, dy))

@@ -488,7 +488,7 @@ class ParticleFilter:
         its own spread, that it moved (by 3 std + 1 mm, 1 mrad) is a frozen tracker, not a
         measurement: mocap noise never repeats itself. Counted as unseen; a robot that really
         stands still (or a filter not yet sure that it moves) predicts no such motion."""
-        # on floats: four numbers per body, where numpy's per-call cost was most of this check's
+        # on floats: four numbers per body, where numpy's per-call cost was most of this check's time
         x, y, th1, th2 = pose.tolist()
         nan = math.nan
         previous, self._last_measured = self._last_measured, ((x, y, th1) if seen[0] else (nan,) * 3) + ((th2,) if seen[1] else (nan,))
