@@ -46,10 +46,13 @@ class TrajectoryPlanner(DMRNode):
             kind = "plan refused" if isinstance(exc, PlanError) else "bad trajectory"
             raise ParameterError(f"parameter 'trajectory': {kind}: {exc}") from exc
         self.period = 1.0 / cfg["rate_hz"]
-        # lockstep: simulated time is the plan's time (dmr_sim ticks only after /dmr/start), so every
-        # tick from 0 on gets its reference whatever order /dmr/start and /clock arrive in
-        self.t0 = 0.0 if cfg["lockstep"] else None
-        self._last_tick = None  # the latest /clock answered (not `_clock`: rclpy's Node has one)
+        # lockstep: simulated time is the plan's time (dmr_sim ticks only after /dmr/start). References
+        # go out from /dmr/start on, when every reader has matched (the start handshake): dmr_sim's
+        # /clock(0) at its own start could come first, and its reference reached the recorder but
+        # not a controller still being discovered (period 0 then waited dmr_sim's frame_timeout and
+        # ran at 0 V, 1 in 4 lockstep runs once this node started faster)
+        self.t0 = None
+        self._last_tick = None  # the latest /clock seen (not `_clock`: rclpy's Node has one)
         self.published = 0
         self.plan_pub = self.publisher(TRAJECTORY)
         self.ref_pub = self.publisher(REFERENCE)
@@ -71,11 +74,16 @@ class TrajectoryPlanner(DMRNode):
 
     def _on_start(self, _msg):
         if self.t0 is None:
-            self.t0 = self.now()  # real time (lockstep set it at 0)
-            # the plan's first sample now, not at the timer's next tick: a pose in between would
-            # find no reference and its period would go without a command (and before the log
-            # line: a node's first log call takes 40-90 ms here)
-            self._publish(self.t0)
+            if self.cfg["lockstep"]:
+                self.t0 = 0.0
+                if self._last_tick is not None:  # dmr_sim's /clock(0) came first: its reference now
+                    self._publish(self._last_tick)
+            else:
+                self.t0 = self.now()
+                # the plan's first sample now, not at the timer's next tick: a pose in between would
+                # find no reference and its period would go without a command (and before the log
+                # line: a node's first log call takes 40-90 ms here)
+                self._publish(self.t0)
             self.get_logger().info(f"reference starts (plan margins: {self.margins})")
 
     def _publish(self, now):
@@ -96,7 +104,7 @@ class TrajectoryPlanner(DMRNode):
         now = stamp_seconds(msg.clock)
         if now != self._last_tick:  # one reference per tick: dmr_sim's /clock(0) at its start and its period 0 are one
             self._last_tick = now
-            self._publish(now)
+            self._publish(now)  # nothing before /dmr/start
 
     def diagnostics(self):
         started = self.t0 is not None
