@@ -125,23 +125,22 @@ def main(argv=None):
             return 0
         walls, cpus = ({name: [] for name, _, _ in VIEW_CASES} for _ in range(2))
         for k in range(args.rounds):
-            for name, extra, client in VIEW_CASES:
+            # the order reversed every other round: a host's drift within a round then cancels too
+            for name, extra, client in VIEW_CASES if k % 2 == 0 else VIEW_CASES[::-1]:
                 out = Path(tmp) / f"{name.replace(' ', '_')}_{k}"
                 wall, _, _, cpu = launch(out, "--fast", "--duration", "60", *extra, client=client)
                 walls[name].append(wall)
                 cpus[name].append(cpu)
         print(
-            f"live view cost, --fast 60 s scenario, {args.rounds} round(s): median, ratio to no viewer, range over rounds;"
-            " wall time of the loop, then CPU time of the whole run"
+            f"live view cost, --fast 60 s scenario, {args.rounds} round(s): median; the median of the per-round ratios to no"
+            " viewer (their range); wall time of the loop, then CPU time of the whole run"
         )
         for name in walls:
             figures = []
             for table, unit in ((walls, "s wall"), (cpus, "s CPU")):
                 values, base = np.array(table[name]), np.array(table["no viewer"])
                 ratios = values / base
-                figures.append(
-                    f"{np.median(values):6.1f} {unit} {np.median(values) / np.median(base):5.2f}x ({ratios.min():.2f}-{ratios.max():.2f})"
-                )
+                figures.append(f"{np.median(values):6.1f} {unit} {np.median(ratios):5.2f}x ({ratios.min():.2f}-{ratios.max():.2f})")
             print(f"  {name:26s} " + "   ".join(figures))
     return 0
 

@@ -62,7 +62,7 @@ NODES = (
         "viewer",
         "dmr_bringup.viewer_node",
         (MARKERS, PATH, TRACKING_ERROR, DIAGNOSTICS),
-        (LEADER_POSE, FOLLOWER_POSE, REFERENCE, TRAJECTORY),  # the scene's inputs; the rest while a client wants them
+        (TRACKED_POSES, REFERENCE, TRAJECTORY),  # the scene's inputs; the rest while a client wants them
         ready_line="viewer: serving ",  # then its ws:// address
     ),
     NodeSpec(

@@ -74,7 +74,8 @@ class Scene:
         self.trails = {"leader": deque(maxlen=trail_length), "follower": deque(maxlen=trail_length)}
 
     def set_poses(self, leader, follower):
-        """Poses (x, y, theta) as measured; a None or non-finite one keeps the last."""
+        """Poses (x, y, theta) as the controller sees them (measured, or predicted where the
+        estimator's gate left the measurement out); a None or non-finite one keeps the last."""
         for name, pose in (("leader", leader), ("follower", follower)):
             if pose is not None and all(math.isfinite(v) for v in pose):
                 setattr(self, name, tuple(pose))
@@ -99,6 +100,9 @@ class Scene:
             return
         t = point.transforms[0]
         pose = (t.translation.x, t.translation.y, quaternion_to_yaw(t.rotation))
+        if dt == 0.0:  # lockstep: the point is the reference at the poses' stamp
+            self.set_reference(pose)
+            return
         try:
             ref = carried(from_point(point, self.polar_origin), dt, self.params.h1, self.params.h2, self.polar_origin)
             pose = (ref.x, ref.y, ref.th1)
@@ -107,7 +111,7 @@ class Scene:
         self.set_reference(pose)
 
     def tracking_error(self):
-        """(e_x, e_y, e_theta) = measured leader pose - reference (as ./dmr report), or None."""
+        """(e_x, e_y, e_theta) = leader pose - reference, or None."""
         if self.leader is None or self.reference is None:
             return None
         (x, y, th), (xd, yd, thd) = self.leader, self.reference

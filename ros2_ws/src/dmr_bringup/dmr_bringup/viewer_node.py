@@ -16,9 +16,11 @@ message: a wake of a process costs here about 0.3 ms of CPU whatever its callbac
 subscription with an empty callback, 100 Hz, on this host), and the viewer had three per period,
 beside the graph's critical path on the same two cores. The view lags by up to `poll_period`.
 
-Per leader pose (with the follower pose and the reference of its stamp under `sync_stamps`; in
-real time the newest ones, the reference carried to the pose's stamp as the controller does) it
-draws dmr_bringup.scene and publishes it twice: on DDS as /dmr/markers (MarkerArray, frame
+The robots are drawn where the controller sees them: the estimator's /dmr/tracked_poses (both
+poses in one message, each as measured where the innovation gate accepted it, else predicted),
+one DDS reader where the two mocap poses took two. Per tracked pose (with the reference of its
+stamp under `sync_stamps`; in real time the newest one, carried to the pose's stamp as the
+controller does) it draws dmr_bringup.scene and publishes it twice: on DDS as /dmr/markers (MarkerArray, frame
 `world`; every `markers_period` of stamp time, 5 Hz by default) with /dmr/tracking_error (every
 pose), and /dmr/path (the plan, once, transient-local), so that the recorder keeps them; on the
 WebSocket as /dmr/scene (foxglove.SceneUpdate, every pose) and /tf (foxglove.FrameTransforms:
@@ -28,13 +30,13 @@ world -> leader, world -> follower, leader -> hitch).
 from __future__ import annotations
 
 import functools
+import itertools
 import queue
 import struct
 from collections import Counter
 from typing import NamedTuple
 
 import foxglove
-import numpy as np
 import rclpy
 from builtin_interfaces.msg import Duration, Time
 from dmr_common.conversions import quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
@@ -42,19 +44,18 @@ from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, Paramete
 from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
 from dmr_common.topics import (
-    FOLLOWER_POSE,
-    LEADER_POSE,
     MARKERS,
     PATH,
     REFERENCE,
     TOPICS,
+    TRACKED_POSES,
     TRACKING_ERROR,
     TRAJECTORY,
     WORLD_FRAME,
     WRITER_HISTORY,
 )
 from foxglove import messages as fg
-from geometry_msgs.msg import Point, PoseStamped, Vector3Stamped
+from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
@@ -65,14 +66,14 @@ from .bag import message_definition
 from .graph import BY_NAME
 from .scene import Scene
 
-SCENE_INPUTS = BY_NAME["viewer"].subscribes  # leader and follower pose, reference, plan
+SCENE_INPUTS = BY_NAME["viewer"].subscribes  # tracked poses, reference, plan
 # messages a polled input holds between two batches, as many as a writer keeps (a viewer stalled
 # beyond that skips; the graph never waits)
 POLLED_DEPTH = WRITER_HISTORY
 SCENE_CHANNEL = "/dmr/scene"
 TRANSFORMS_CHANNEL = "/tf"
 VIEW_REQUEST_POLL = 0.1  # s between looks at what the clients want (their subscribe / unsubscribe)
-_DECODED = {LEADER_POSE.name: "leader", FOLLOWER_POSE.name: "follower", REFERENCE.name: "reference", TRAJECTORY.name: "plan"}
+_DECODED = {TRACKED_POSES.name: "poses", REFERENCE.name: "reference", TRAJECTORY.name: "plan"}
 _IDENTITY = fg.Pose(position=fg.Vector3(x=0.0, y=0.0, z=0.0), orientation=fg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
 _MARKER_TYPES = {"arrow": Marker.ARROW, "cube": Marker.CUBE, "sphere": Marker.SPHERE, "line": Marker.LINE_STRIP}
 
@@ -98,10 +99,8 @@ class Viewer(DMRNode):
         ),
         Param("trail_length", 100, "positions in each robot's trail", positive, "> 0"),
         Param("polar_origin", [0.0, 0.0], "the trajectory's polar origin (x, y), m", lambda v: len(v) == 2, "two numbers"),
-        Param("sync_stamps", False, "pair each leader pose with the follower pose and reference of its own stamp (lockstep)"),
-        Param(
-            "stale_timeout", 0.3, "s: real time, a follower pose or reference this far from the leader's stamp is left out", positive, "> 0"
-        ),
+        Param("sync_stamps", False, "pair each tracked pose with the reference of its own stamp (lockstep)"),
+        Param("stale_timeout", 0.3, "s: real time, a reference this far from the tracked poses' stamp is left out", positive, "> 0"),
     ]
 
     def __init__(self):
@@ -109,9 +108,7 @@ class Viewer(DMRNode):
         cfg = self.cfg
         self.scene = Scene(self.declare_section("model", DMRParams), cfg["polar_origin"], int(cfg["trail_length"]))
         stale = cfg["stale_timeout"]
-        self.sync = StampSync(
-            "leader", ("follower", "reference"), exact=cfg["sync_stamps"], timeouts={"follower": stale, "reference": stale}
-        )
+        self.sync = StampSync("poses", ("reference",), exact=cfg["sync_stamps"], timeouts={"reference": stale})
         self._view_requests = queue.SimpleQueue()  # (topic, +1 | -1) from the server's thread
         self._watchers = Counter()  # topic -> clients subscribed
         self._view_relays = {}  # topic -> the DDS subscription serving the clients (beyond SCENE_INPUTS)
@@ -192,22 +189,20 @@ class Viewer(DMRNode):
             self._on(topic, data)
 
     def _relay(self, topic, data: bytes):
-        self.channels[topic.name].log(data, log_time=self.get_clock().now().nanoseconds)
-        self.relayed += 1
+        channel = self.channels[topic.name]
+        if channel.has_sinks():  # a client wants it (the clock read and the log were a tenth of the viewer's time)
+            channel.log(data, log_time=self.get_clock().now().nanoseconds)
+            self.relayed += 1
 
     def _on(self, topic, data: bytes):
         self._relay(topic, data)
         role = _DECODED.get(topic.name)
         if role == "plan":
             self._on_plan(deserialize_message(data, topic.msg_class))
-        elif role == "reference":
-            reference = _reference_cdr(data)
-            for step in self.sync.add(role, stamp_seconds(reference.stamp), reference):
-                self._draw(step.trigger, step.inputs["follower"], step.inputs["reference"])
         elif role is not None:
-            pose = _pose_stamped(data)
-            for step in self.sync.add(role, stamp_seconds(pose.stamp), pose):
-                self._draw(step.trigger, step.inputs["follower"], step.inputs["reference"])
+            message = _reference_cdr(data) if role == "reference" else _pose_array(data)
+            for step in self.sync.add(role, stamp_seconds(message.stamp), message):
+                self._draw(step.trigger, step.inputs["reference"])
 
     def _on_plan(self, plan):
         points = [p.transforms[0].translation for p in plan.points if p.transforms]
@@ -226,9 +221,11 @@ class Viewer(DMRNode):
             path.poses.append(pose)
         self.path_pub.publish(path)
 
-    def _draw(self, leader, follower, reference):
-        self.scene.set_poses(leader.pose, follower.pose if follower is not None else None)
-        stamp = leader.stamp
+    def _draw(self, tracked, reference):
+        if len(tracked.poses) != 2:
+            return  # the estimator is not tracking (or rejected its input): nothing new to draw
+        self.scene.set_poses(*tracked.poses)
+        stamp = tracked.stamp
         if reference is not None and reference.point is not None:
             self.scene.set_reference_point(reference.point, stamp_seconds(stamp) - stamp_seconds(reference.stamp))
         shapes = None
@@ -239,10 +236,7 @@ class Viewer(DMRNode):
             self.markers_pub.publish(_marker_array_cdr(shapes, stamp))
         error = self.scene.tracking_error()
         if error is not None:
-            msg = Vector3Stamped()
-            msg.header.stamp, msg.header.frame_id = stamp, WORLD_FRAME
-            msg.vector.x, msg.vector.y, msg.vector.z = error
-            self.error_pub.publish(msg)
+            self.error_pub.publish(_vector3_stamped_cdr(stamp, WORLD_FRAME, *error))
         if not (self.scene_channel.has_sinks() or self.transforms_channel.has_sinks()):
             return  # nobody watches: no Foxglove scene to build
         shapes = shapes or self.scene.shapes()
@@ -286,23 +280,30 @@ class _Quaternion(NamedTuple):
     w: float
 
 
-class _StampedPose(NamedTuple):
+class _StampedPoses(NamedTuple):
     stamp: Time
-    pose: tuple  # (x, y, yaw)
+    poses: tuple  # ((x, y, yaw), ...)
 
 
-def _pose_stamped(data: bytes) -> _StampedPose:
-    """The stamp and ground-plane pose of a geometry_msgs/PoseStamped's CDR bytes, read with
+def _pose_array(data: bytes) -> _StampedPoses:
+    """The stamp and ground-plane poses of a geometry_msgs/PoseArray's CDR bytes, read with
     struct: rclpy's deserialization (a Python object per field) was a tenth of the viewer's
     Python time per period. CDR: a 4-byte encapsulation header, then the stamp, the frame_id
-    (length, bytes, NUL), padding to 8 (counted from after the header), 7 doubles."""
+    (length, bytes, NUL), the pose count (aligned to 4), the poses (7 doubles each, aligned to 8;
+    alignment counted from after the header)."""
     if data[1] != 1:
-        raise ValueError("PoseStamped CDR: not little endian")
+        raise ValueError("PoseArray CDR: not little endian")
     sec, nanosec, length = struct.unpack_from("<iII", data, 4)
     offset = 16 + length
+    offset += -(offset - 4) % 4
+    (n,) = struct.unpack_from("<I", data, offset)
+    offset += 4
     offset += -(offset - 4) % 8
-    x, y, _, qx, qy, qz, qw = struct.unpack_from("<7d", data, offset)
-    return _StampedPose(Time(sec=sec, nanosec=nanosec), (x, y, quaternion_to_yaw(_Quaternion(qx, qy, qz, qw))))
+    poses = []
+    for k in range(n):
+        x, y, _, qx, qy, qz, qw = struct.unpack_from("<7d", data, offset + 56 * k)
+        poses.append((x, y, quaternion_to_yaw(_Quaternion(qx, qy, qz, qw))))
+    return _StampedPoses(Time(sec=sec, nanosec=nanosec), tuple(poses))
 
 
 class _Transform(NamedTuple):
@@ -489,7 +490,7 @@ def _marker_array_cdr(shapes, stamp) -> bytes:
         align(4)
         out.extend(struct.pack("<I", len(data) + 1) + data + b"\x00")
 
-    def marker(ns, marker_id, kind, action, when, pose=(0.0,) * 6 + (1.0,), scale=(0.0,) * 3, color=(0.0,) * 4, points=()):
+    def marker(ns, marker_id, kind, action, when, pose=(0.0,) * 6 + (1.0,), scale=(0.0,) * 3, color=(0.0,) * 4, points=(), z=0.0):
         align(4)
         out.extend(struct.pack("<iI", *when))
         string(WORLD_FRAME)
@@ -503,7 +504,7 @@ def _marker_array_cdr(shapes, stamp) -> bytes:
         out.extend(struct.pack("<I", len(points)))
         if points:
             align(8)
-            out.extend(np.asarray(points, dtype="<f8").tobytes())
+            out.extend(_points_cdr(points, z))
         align(4)
         out.extend(_MARKER_TAIL)
 
@@ -512,8 +513,27 @@ def _marker_array_cdr(shapes, stamp) -> bytes:
     marker("", 0, Marker.ARROW, Marker.DELETEALL, (0, 0))  # the DELETEALL first, unstamped as _marker_array's
     for marker_id, s in drawn:
         pose = (float(s.x), float(s.y), float(s.z), *yaw_to_quaternion(s.yaw))
-        points = [(x, y, s.z) for x, y in s.points]
-        marker(s.ns, marker_id, _MARKER_TYPES[s.kind], Marker.ADD, (stamp.sec, stamp.nanosec), pose, s.size, s.color, points)
+        marker(s.ns, marker_id, _MARKER_TYPES[s.kind], Marker.ADD, (stamp.sec, stamp.nanosec), pose, s.size, s.color, s.points, s.z)
+    return bytes(out)
+
+
+# the plan's line is the same in every message: packed once (the trails change, and are packed anew)
+@functools.lru_cache(maxsize=8)
+def _points_cdr(points, z) -> bytes:
+    """A line's points (x, y) at height z as CDR geometry_msgs/Point doubles."""
+    return struct.pack(f"<{3 * len(points)}d", *itertools.chain.from_iterable((x, y, z) for x, y in points))
+
+
+def _vector3_stamped_cdr(stamp, frame_id: str, x: float, y: float, z: float) -> bytes:
+    """A geometry_msgs/Vector3Stamped's CDR bytes, written with struct as the markers are
+    (rclpy's conversion from the Python message was most of what publishing the tracking error
+    cost). CDR: the encapsulation header, the stamp, frame_id (length, bytes, NUL), padding to 8
+    (counted from after the header), 3 doubles."""
+    frame = frame_id.encode()
+    out = bytearray(b"\x00\x01\x00\x00")
+    out.extend(struct.pack("<iII", stamp.sec, stamp.nanosec, len(frame) + 1) + frame + b"\x00")
+    out.extend(b"\x00" * (-(len(out) - 4) % 8))
+    out.extend(struct.pack("<3d", x, y, z))
     return bytes(out)
 
 

@@ -99,28 +99,47 @@ def test_the_viewer_writes_the_markers_as_rclpy_would_serialize_them():
     assert any(len(s.points) == 20 for s in scene.shapes())  # the trails are full
 
 
-def test_the_viewer_reads_a_pose_from_its_cdr_as_rclpy_does():
-    """The viewer reads the mocap's PoseStamped from its CDR bytes itself: the stamp and (x, y,
-    yaw) as rclpy's deserialization and pose_tuple give them, for frame ids of every length
-    modulo the 8-byte alignment of the pose after them; a big-endian message is refused."""
-    from geometry_msgs.msg import PoseStamped
+def test_the_viewer_reads_the_tracked_poses_from_their_cdr_as_rclpy_does():
+    """The viewer reads the estimator's PoseArray from its CDR bytes itself: the stamp and each
+    (x, y, yaw) as rclpy's deserialization and pose_tuple give them, for frame ids of every length
+    modulo the 8-byte alignment of the poses after them and for 0, 1 or 2 poses (an estimator not
+    tracking publishes none); a big-endian message is refused."""
+    from geometry_msgs.msg import PoseArray
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from dmr_bringup.viewer_node import _pose_stamped
+    from dmr_bringup.viewer_node import _pose_array
 
     rng = np.random.default_rng(3)
     for length in range(12):
-        msg = PoseStamped()
+        msg = PoseArray()
         msg.header.frame_id = "w" * length
         msg.header.stamp.sec, msg.header.stamp.nanosec = int(rng.integers(0, 2**31)), int(rng.integers(0, 10**9))
-        msg.pose = pose_msg(*rng.normal(size=2), rng.uniform(-math.pi, math.pi))
-        msg.pose.position.z = float(rng.normal())
+        msg.poses = [pose_msg(*rng.normal(size=2), rng.uniform(-math.pi, math.pi)) for _ in range(length % 3)]
+        for pose in msg.poses:
+            pose.position.z = float(rng.normal())
         data = serialize_message(msg)
-        ours, theirs = _pose_stamped(data), deserialize_message(data, PoseStamped)
+        ours, theirs = _pose_array(data), deserialize_message(data, PoseArray)
         assert ours.stamp == theirs.header.stamp
-        assert ours.pose == pose_tuple(theirs.pose)
+        assert ours.poses == tuple(pose_tuple(pose) for pose in theirs.poses)
     with pytest.raises(ValueError, match="little endian"):
-        _pose_stamped(b"\x00\x00" + data[2:])
+        _pose_array(b"\x00\x00" + data[2:])
+
+
+def test_the_viewers_tracking_error_cdr_is_what_rclpy_reads():
+    """/dmr/tracking_error is written as CDR by the viewer itself: rclpy reads back the stamp, the
+    frame id and the three numbers, for frame ids of every length modulo the 8-byte alignment."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import deserialize_message
+
+    from dmr_bringup.viewer_node import _vector3_stamped_cdr
+
+    for length in range(10):
+        stamp = Time(sec=7 + length, nanosec=123_456_789 - length)
+        values = (0.01 * length, -0.2, math.pi - length)
+        msg = deserialize_message(_vector3_stamped_cdr(stamp, "w" * length, *values), Vector3Stamped)
+        assert (msg.header.stamp, msg.header.frame_id) == (stamp, "w" * length)
+        assert (msg.vector.x, msg.vector.y, msg.vector.z) == values
 
 
 def test_the_viewer_reads_a_reference_from_its_cdr_as_rclpy_does():
