@@ -18,7 +18,7 @@ from dmr_dynamics.plant import PLANT_FAULTS
 from dmr_xbee_bridge.robot_emulator import LINK_FAULTS
 
 from .graph import nodes_for
-from .scenario import PROCESS_FAULTS, Scenario, run_setup
+from .scenario import PROCESS_FAULTS, Scenario, pf_config, run_setup
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,7 @@ def node_parameters(
             "leader_pose_topic": leader_topic,
             "follower_pose_topic": follower_topic,
             **_model(nominal),
-            **_section("pf", setup.pf.__dict__),
+            **_section("pf", (pf_config(scenario, levers=True) if hardware else setup.pf).__dict__),
         },
         "trajectory_planner": {
             "trajectory": yaml.safe_dump(scenario.trajectory, default_flow_style=True).strip(),

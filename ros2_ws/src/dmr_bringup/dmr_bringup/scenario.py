@@ -43,7 +43,7 @@ from dmr_dynamics.faults import Fault, parse_fault, parse_faults
 from dmr_dynamics.mocap import MOCAP_FAULTS, MocapNoise
 from dmr_dynamics.model import CASES, DMRModel, DMRParams, case_params, check_fields
 from dmr_dynamics.plant import PLANT_FAULTS, PlantEffects
-from dmr_estimator.particle_filter import PFConfig
+from dmr_estimator.particle_filter import MODEL_MISMATCH_LEVERS, PFConfig
 from dmr_xbee_bridge.motor import MotorMap
 from dmr_xbee_bridge.robot_emulator import LINK_FAULTS
 
@@ -306,8 +306,11 @@ def run_setup(scenario: Scenario) -> RunSetup:
     )
 
 
-def pf_config(scenario: Scenario) -> PFConfig:
-    """The filter's noise model from the scenario's noise, plus its `estimator_params` overrides."""
+def pf_config(scenario: Scenario, levers: bool = False) -> PFConfig:
+    """The filter's noise model from the scenario's noise, plus its `estimator_params` overrides;
+    with `levers`, MODEL_MISMATCH_LEVERS beneath those overrides (what `./dmr launch hardware`
+    runs: a real robot is never its model, and on robots unlike it the paper's filter claims a
+    certainty it does not have; the figures: README, "The velocity estimator")."""
     n = scenario.noise
     base = {
         "sigma_v": max(n.velocity, 1e-3),
@@ -315,7 +318,7 @@ def pf_config(scenario: Scenario) -> PFConfig:
         "sigma_position": max(n.position, 5e-4),
         "sigma_heading": max(n.heading, 2e-3),
     }
-    return PFConfig(**{**base, **scenario.estimator_params})
+    return PFConfig(**{**base, **(MODEL_MISMATCH_LEVERS if levers else {}), **scenario.estimator_params})
 
 
 def shipped_scenarios() -> list[str]:

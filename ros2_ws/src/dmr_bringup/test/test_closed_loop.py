@@ -262,3 +262,23 @@ def test_the_plans_end_held_after_it_is_no_tracking_error(tmp_path):
             held.write(topic, serialize_message(msg), ns)
     held.close()
     assert bag_metrics(tmp_path / "held.mcap", transient=5.0) == bag_metrics(bag, transient=5.0)
+
+
+def test_hardware_runs_the_filter_with_the_model_mismatch_levers():
+    """`./dmr launch hardware` gives the estimator MODEL_MISMATCH_LEVERS (a real robot is never its
+    model: the paper's filter is overconfident on robots unlike it); a simulation keeps the paper's
+    Algorithm 1; a scenario's own estimator_params win over the levers."""
+    from dmr_bringup.run_config import Hardware, node_parameters
+    from dmr_estimator.particle_filter import MODEL_MISMATCH_LEVERS, PFConfig
+
+    def pf(scenario, hardware):
+        params = node_parameters(scenario, False, "/dev/null", None, Hardware("/dev/ttyUSB0") if hardware else None, None, None)
+        return {k.removeprefix("pf."): v for k, v in params["estimator"].items() if k.startswith("pf.")}
+
+    scenario = load_scenario("trial2_lane_change")
+    on_robot, in_sim = pf(scenario, True), pf(scenario, False)
+    assert all(on_robot[k] == v for k, v in MODEL_MISMATCH_LEVERS.items())
+    assert all(in_sim[k] == getattr(PFConfig(), k) for k in MODEL_MISMATCH_LEVERS)
+    assert in_sim["sigma_position"] == on_robot["sigma_position"]  # the noise model is the scenario's either way
+    own = pf(scenario.with_(estimator_params={"bias_walk": 0.0005}), True)
+    assert own["bias_walk"] == 0.0005 and own["pose_likelihood"] is True

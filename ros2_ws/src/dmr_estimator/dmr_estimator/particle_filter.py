@@ -46,7 +46,8 @@ keeps the filter honest without it. What they do, per plant and trial over seeds
 estimator --accuracy levers 6`, and the table in README ("The velocity estimator"). The trade-off
 left: the faster bias walk is what keeps the harder robot honest on trial 1 (without it 42-65 %)
 and what costs the idealised plant its w there (0.38 without, 0.53 with). Not the default: the
-paper's Algorithm 1 is, and its w on trial 1 of the idealised plant is better. (In the real-time
+paper's Algorithm 1 is, and its w on trial 1 of the idealised plant is better; `./dmr launch
+hardware` runs them (dmr_bringup.scenario.pf_config: a real robot is never its model). (In the real-time
 graph they first put the loop on the realistic robot into a ~2 Hz yaw limit cycle: the
 controller's margin against the graph's latency, since widened; README, "The controller".)
 
