@@ -14,7 +14,9 @@ saying which assumption fails, when, and by how much.
 from __future__ import annotations
 
 import bisect
+import functools
 import inspect
+import json
 import math
 from dataclasses import dataclass
 
@@ -374,8 +376,16 @@ _CLASSES = {"line": Line, "arc": Arc, "sinusoid": Sinusoid, "lemniscate": Lemnis
 
 
 def make_trajectory(spec: dict, duration: float, h1: float, h2: float) -> Trajectory:
-    """Build from a scenario's `trajectory` mapping: {type, polar_origin, <family parameters>}."""
-    spec = dict(spec)
+    """Build from a scenario's `trajectory` mapping: {type, polar_origin, <family parameters>}.
+    Memoised by its arguments: a plan is a function of them alone and nothing changes it once
+    built, and a sweep or `./dmr bench paper` runs the same few plans hundreds of times (the
+    follower's integration was a tenth of a 60 s closed loop's time)."""
+    return _planned(json.dumps(spec, sort_keys=True), float(duration), float(h1), float(h2))
+
+
+@functools.lru_cache(maxsize=16)
+def _planned(spec_json: str, duration: float, h1: float, h2: float) -> Trajectory:
+    spec = json.loads(spec_json)
     kind = spec.pop("type", None)
     if kind not in _CLASSES:
         raise ValueError(f"trajectory.type must be one of {', '.join(FAMILIES)}, got {kind!r}")

@@ -85,6 +85,24 @@ def test_make_trajectory_validates_keys():
         make_trajectory({"type": "waypoints", "points": [[0, 0, 0], [0, 1, 0], [10, 2, 0]]}, 10, 0.05, 0.05)
 
 
+def test_a_plan_is_built_once_per_arguments():
+    """make_trajectory is memoised: the same mapping (in any key order, tuples or lists) and
+    numbers give the plan already built; another duration or hitch another plan; changing the
+    caller's mapping afterwards changes nothing; a bad mapping fails every time."""
+    spec = {"type": "sinusoid", "speed": 0.15, "polar_origin": (-2.0, 0.0)}
+    plan = make_trajectory(spec, 20, 0.05, 0.07)
+    assert make_trajectory({"polar_origin": [-2.0, 0.0], "speed": 0.15, "type": "sinusoid"}, 20.0, 0.05, 0.07) is plan
+    assert make_trajectory(spec, 21, 0.05, 0.07) is not plan and make_trajectory(spec, 20, 0.05, 0.08) is not plan
+    before = plan.sample(1.0)
+    spec["speed"] = 0.3
+    faster = make_trajectory(spec, 20, 0.05, 0.07)
+    assert faster is not plan and faster.sample(1.0).v1 > 1.5 * before.v1
+    assert plan.sample(1.0) == before
+    for _ in range(2):
+        with pytest.raises(ValueError, match="amplitud"):
+            make_trajectory({"type": "sinusoid", "amplitud": 0.3}, 10, 0.05, 0.05)
+
+
 def test_reference_survives_the_message_round_trip():
     from dmr_controller.messages import from_point, to_point
 
