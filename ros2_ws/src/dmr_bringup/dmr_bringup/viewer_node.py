@@ -332,7 +332,7 @@ class _StampedPoint(NamedTuple):
 
 def _reference_cdr(data: bytes) -> _StampedPoint:
     """The stamp and first point of a trajectory_msgs/MultiDOFJointTrajectory's CDR bytes, read
-    with struct as _pose_stamped (rclpy built a Python object for each of the point's 38 numbers:
+    with struct as _pose_array (rclpy built a Python object for each of the point's 38 numbers:
     a fifth of the viewer's Python time per period). CDR: the header (stamp, frame_id), the joint
     names (a count, then each string), the points (a count; each point's transforms, velocities
     and accelerations as a count and 7 or 6 doubles each, aligned to 8 from after the 4-byte
