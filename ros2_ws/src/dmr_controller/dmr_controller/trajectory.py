@@ -380,7 +380,8 @@ def make_trajectory(spec: dict, duration: float, h1: float, h2: float) -> Trajec
     Memoised by its arguments: a plan is a function of them alone and nothing changes it once
     built, and a sweep or `./dmr bench paper` runs the same few plans hundreds of times (the
     follower's integration was a tenth of a 60 s closed loop's time)."""
-    return _planned(json.dumps(spec, sort_keys=True), float(duration), float(h1), float(h2))
+    key = json.dumps(spec, sort_keys=True, default=lambda value: np.asarray(value).tolist())  # numpy numbers and arrays too
+    return _planned(key, float(duration), float(h1), float(h2))
 
 
 @functools.lru_cache(maxsize=16)

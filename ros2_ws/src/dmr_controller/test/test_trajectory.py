@@ -93,6 +93,8 @@ def test_a_plan_is_built_once_per_arguments():
     plan = make_trajectory(spec, 20, 0.05, 0.07)
     assert make_trajectory({"polar_origin": [-2.0, 0.0], "speed": 0.15, "type": "sinusoid"}, 20.0, 0.05, 0.07) is plan
     assert make_trajectory(spec, 21, 0.05, 0.07) is not plan and make_trajectory(spec, 20, 0.05, 0.08) is not plan
+    numpy_spec = {"type": "sinusoid", "speed": np.float32(0.15), "polar_origin": np.array([-2.0, 0.0])}  # an API caller's
+    assert make_trajectory(numpy_spec, 20, 0.05, 0.07).sample(1.0).x == pytest.approx(plan.sample(1.0).x)
     before = plan.sample(1.0)
     spec["speed"] = 0.3
     faster = make_trajectory(spec, 20, 0.05, 0.07)
