@@ -74,6 +74,7 @@ from __future__ import annotations
 
 import functools
 import math
+import types
 from collections import Counter
 from dataclasses import dataclass, replace
 
@@ -212,7 +213,7 @@ def systematic_indices(weights, rng, stratified=False):
 
 def _resampled(weights, offsets, z, bias, delay, normals, roughening, scale):
     """ParticleFilter._resample's systematic / stratified path as one loop, meant compiled
-    (`_resample_kernel`): the same arithmetic in the same order as systematic_indices (the
+    (`_kernels`): the same arithmetic in the same order as systematic_indices (the
     positions (k + offsets[k]) / I against the running sum of the weights, its last entry 1, the
     first entry not below each position: numpy's searchsorted) and the roughening ((roughening *
     spread) * scale * normals), so equal to the numpy path bit for bit. Returns the resampled
@@ -241,20 +242,130 @@ def _resampled(weights, offsets, z, bias, delay, normals, roughening, scale):
     return new_z, new_bias, new_delay
 
 
+def _prior_moments(propagated, noise_v, noise_w, q_v, q_w, weights, cos_min):
+    """ParticleFilter._step's prediction bookkeeping as one loop, meant compiled
+    (`_kernels`): the process noise added to z in place (as the numpy path: q_v * c_i on z1,
+    q_w on z2), each particle's cos(th1 - th2), which particles are good (finite, away from
+    the jack-knife), and the prior-weighted mean and variance of the good predicted poses.
+    Returns (c, good, count of good, mean pose (4,), variance (4,))."""
+    n = len(weights)
+    c = np.empty(n)
+    good = np.empty(n, dtype=np.bool_)
+    total, count = 0.0, 0
+    for i in range(n):
+        ci = math.cos(propagated[i, 2] - propagated[i, 3])
+        propagated[i, 4] += q_v * ci * noise_v[i]
+        propagated[i, 5] += q_w * noise_w[i]
+        ok = abs(ci) > cos_min
+        for j in range(6):
+            ok = ok and math.isfinite(propagated[i, j])
+        c[i], good[i] = ci, ok
+        if ok:
+            total += weights[i]
+            count += 1
+    mean, variance = np.zeros(4), np.zeros(4)
+    if count == 0:
+        return c, good, count, mean, variance
+    valid = math.isfinite(total) and total > 0  # else every good particle alike (the weights are recovered later)
+    prior = np.zeros(n)
+    for i in range(n):
+        if good[i]:
+            prior[i] = weights[i] / total if valid else 1.0 / count
+            for j in range(4):
+                mean[j] += prior[i] * propagated[i, j]
+    for i in range(n):
+        if good[i]:
+            for j in range(4):
+                variance[j] += prior[i] * (propagated[i, j] - mean[j]) ** 2
+    return c, good, count, mean, variance
+
+
+def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose, sigma_v, sigma_w, sp, sh):
+    """ParticleFilter._log_likelihood over the good particles as one loop, meant compiled: the
+    measured (v1, w1) under N(y_i, diag(sigma^2)) and, with use_pose, the leader's pose under
+    N(pose_i, diag(sp^2, sp^2, sh^2)), y_i from z_i and c_i = cos(th1 - th2); -inf for a
+    particle that is not good."""
+    n = len(good)
+    loglik = np.empty(n)
+    two_pi = 2 * math.pi
+    for i in range(n):
+        if not good[i]:
+            loglik[i] = -math.inf
+            continue
+        c = math.cos(propagated[i, 2] - propagated[i, 3])
+        value = 0.0
+        if use_measured:
+            value = value - 0.5 * (
+                ((measured[0] - propagated[i, 4] / c) / sigma_v) ** 2 + ((measured[1] - propagated[i, 5]) / sigma_w) ** 2
+            )
+        if use_pose:
+            dx, dy = propagated[i, 0] - pose[0], propagated[i, 1] - pose[1]
+            dth = (propagated[i, 2] - pose[2] + math.pi) % two_pi - math.pi
+            value = value - 0.5 * ((dx**2 + dy**2) / sp**2 + dth**2 / sh**2)
+        loglik[i] = value
+    return loglik
+
+
+def _posterior(loglik, weights, propagated, c, good, c_new):
+    """ParticleFilter._step's weighting and estimate as one loop, meant compiled: the new
+    weights (the prior's times the likelihood, from log-weights with their maximum subtracted,
+    normalised), z carried to the new pose (the same (v1, w1) at the new hitch angle: z1 *
+    c_new / c_i; 0 for a particle that is not good), the weighted mean and covariance of y =
+    (v1, w1) and the effective sample size. Returns (weights, their sum before normalising, z,
+    mean, covariance, ESS); where that sum is not finite and positive, z, mean and covariance
+    are not computed (every weight underflowed: the caller recovers)."""
+    n = len(loglik)
+    new = np.empty(n)
+    top = -math.inf
+    for i in range(n):
+        new[i] = math.log(max(weights[i], 1e-300)) + loglik[i]
+        top = max(top, new[i])
+    total = 0.0
+    for i in range(n):
+        new[i] = math.exp(new[i] - top)
+        total += new[i]
+    z, mean, cov = np.zeros((n, 2)), np.zeros(2), np.zeros((2, 2))
+    if not (math.isfinite(total) and total > 0):
+        return new, total, z, mean, cov, 0.0
+    squares = 0.0
+    for i in range(n):
+        new[i] /= total
+        squares += new[i] ** 2
+        if good[i]:
+            z[i, 0], z[i, 1] = propagated[i, 4] * (c_new / c[i]), propagated[i, 5]
+        mean[0] += new[i] * (z[i, 0] / c_new)
+        mean[1] += new[i] * z[i, 1]
+    for i in range(n):
+        d0, d1 = z[i, 0] / c_new - mean[0], z[i, 1] - mean[1]
+        cov[0, 0] += new[i] * d0 * d0
+        cov[0, 1] += new[i] * d0 * d1
+        cov[1, 0] += new[i] * d1 * d0
+        cov[1, 1] += new[i] * d1 * d1
+    return new, total, z, mean, cov, 1.0 / squares
+
+
 @functools.cache
-def _resample_kernel():
-    """_resampled compiled by numba (cache=True: `warm` compiles it at install, beside this file)."""
+def _kernels() -> types.SimpleNamespace:
+    """The loops above compiled by numba (cache=True: `warm` compiles them at install, beside
+    this file); float64 without fast-math, error_model numpy (a division by zero gives inf)."""
     import numba
 
-    return numba.njit(cache=True, error_model="numpy")(_resampled)
+    def jit(fn):
+        return numba.njit(cache=True, error_model="numpy")(fn)
+
+    return types.SimpleNamespace(
+        resampled=jit(_resampled), prior_moments=jit(_prior_moments), log_likelihoods=jit(_log_likelihoods), posterior=jit(_posterior)
+    )
 
 
 def warm():
-    """Compile (or load from numba's cache) the filter's kernels: the model's and the resampling."""
+    """Compile (or load from numba's cache) the filter's kernels: the model's and the step's."""
     from dmr_dynamics.model import warm as warm_model
 
     warm_model()
-    _resample_kernel()(np.full(2, 0.5), np.zeros(2), np.zeros((2, 2)), np.zeros((2, 2)), np.zeros(2), np.zeros((2, 2)), 0.02, 0.7)
+    pf = ParticleFilter(config=PFConfig(particles=2))
+    for t in (0.0, 0.1):  # a first pose, then one step: every kernel is called once
+        pf.update(t, (0.0, 0.0, 0.0, 0.0), (1.0, 1.0), (0.1, 0.0))
 
 
 class ParticleFilter:
@@ -386,10 +497,10 @@ class ParticleFilter:
         self._candidate, self._candidate_count = None, 0
 
     # ------------------------------------------------------------------ the filter
-    def _propagate(self, pose, voltage, dt):
-        """(6) + (9) for all particles from `pose` over dt: returns (I, 6), the predicted pose_i and z_i."""
+    def _propagate(self, pose, voltage, dt, normals):
+        """(6) + (9) for all particles from `pose` over dt, each from its own draw of the pose
+        (`normals` (4, I), standard normal): returns (I, 6), the predicted pose_i and z_i."""
         cfg, p, m = self.config, self.params, self.model
-        n = len(self.z)
         lim = p.voltage_limit
         applied = np.clip(voltage, -lim, lim)[:, None]
         if cfg.delay_walk > 0:
@@ -400,9 +511,7 @@ class ParticleFilter:
         drive = p.motor_gain * applied + self.bias.T  # (2, I)
         # each particle starts from its own draw of the (noisy) mocap pose, so that the spread of the
         # predictions carries the pose noise too, the hitch angle's above all
-        jitter = self.rng.standard_normal((4, n)) * np.array(
-            [[cfg.position_std], [cfg.position_std], [cfg.sigma_heading], [cfg.sigma_heading]]
-        )
+        jitter = normals * np.array([[cfg.position_std], [cfg.position_std], [cfg.sigma_heading], [cfg.sigma_heading]])
         # The hitch angle relaxes with time constant h2 / v1: RK4 needs sub-steps well below it.
         v_max = float(np.max(np.abs(self.z[:, 0]))) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
         # h v / h2 <= 1: accurate, well inside RK4 stability. Capped: a particle faster than the cap
@@ -414,35 +523,33 @@ class ParticleFilter:
 
     def _step(self, t, pose, seen, voltage, measured):
         """Predict, gate the measured pose against the prediction, weight, resample. Returns which
-        bodies' measured poses were used (leader, follower)."""
+        bodies' measured poses were used (leader, follower). The arithmetic over the particles is
+        in numba's kernels (`_kernels`) or, with `compiled` false, in numpy (the reference)."""
         cfg = self.config
         n = len(self.z)
         dt = t - self._t
-        propagated = self._propagate(self._pose, voltage, dt)  # (I, 6): the pose, then z
-        predicted_pose, z = propagated[:, :4], propagated[:, 4:]
+        # the step's normal draws in one call (the same stream as one call each, in this order): the
+        # pose jitter (4, I), the process noise on z1, then on z2, the bias walk (I, 2)
+        draws = self.rng.standard_normal(8 * n)
+        propagated = self._propagate(self._pose, voltage, dt, draws[: 4 * n].reshape(4, n))  # (I, 6): the pose, then z
         # process noise on (v1, w1), expressed on z at the predicted hitch angle
-        c = np.cos(predicted_pose[:, 2] - predicted_pose[:, 3])
-        q_v, q_w = np.sqrt(np.array([cfg.process_v, cfg.process_w]) ** 2 + self._extra_q)
-        z[:, 0] += q_v * c * self.rng.standard_normal(n)
-        z[:, 1] += q_w * self.rng.standard_normal(n)
-        self.bias += cfg.bias_walk * self.rng.standard_normal(self.bias.shape)
+        q_v, q_w = np.sqrt(np.array([cfg.process_v, cfg.process_w]) ** 2 + self._extra_q).tolist()
+        self.bias += cfg.bias_walk * draws[6 * n :].reshape(n, 2)
         if cfg.delay_walk > 0:
             self.delay_share = np.clip(self.delay_share + cfg.delay_walk * self.rng.standard_normal(n), 0.0, 1.0)
         self._previous_voltage = np.asarray(voltage, dtype=float)
         # particles that diverged or reached the jack-knife get no weight (and are resampled away)
-        good = np.isfinite(propagated).all(axis=1) & (np.abs(c) > JACKKNIFE_COS_MIN)
-        self.stats["particles lost"] += int(n - good.sum())
-        if not good.any():
+        moments = _kernels().prior_moments if cfg.compiled else self._prior_moments_numpy
+        c, good, count, predicted, spread = moments(
+            propagated, draws[4 * n : 5 * n], draws[5 * n : 6 * n], q_v, q_w, self.weights, JACKKNIFE_COS_MIN
+        )
+        self.stats["particles lost"] += n - int(count)
+        if count == 0:
             self.stats["recovered: every particle lost"] += 1
             if not seen.all():
                 raise JackknifeError("every particle diverged")
             self._start_track(t, pose, measured)
             return seen
-        prior = np.where(good, self.weights, 0.0)
-        total = prior.sum()
-        prior = prior / total if np.isfinite(total) and total > 0 else good / good.sum()  # weights lost: recovered below
-        predicted = prior @ np.where(good[:, None], predicted_pose, 0.0)
-        spread = prior @ (np.where(good[:, None], predicted_pose, predicted) - predicted) ** 2
         seen = seen & ~self._repeated(pose, seen, predicted, spread)
         if not seen[0]:
             measured = None  # the leader's twist comes from the same tracker as its pose
@@ -459,30 +566,69 @@ class ParticleFilter:
             heading = 0.5 * (new_pose[2] + self._pose[2])
             measured = np.array([(d[0] * math.cos(heading) + d[1] * math.sin(heading)) / dt, d[2] / dt])
             self.stats["differentiated"] += 1
-        c = np.where(good, c, 1.0)
-        z[~good] = 0.0
-        predicted_pose[~good] = new_pose
-        v, w = z[:, 0] / c, z[:, 1]
         if measured is not None and cfg.adapt_rate > 0:
-            self._match_covariance(v[good], w[good], self.weights[good], measured)
-        with np.errstate(all="ignore"):  # lost particles are masked out below
-            loglik = self._log_likelihood(predicted_pose, new_pose, v, w, measured, used[0])
-        loglik = np.where(good, loglik, -np.inf)
-        logprior = np.log(np.maximum(self.weights, 1e-300))
-        logw = logprior + self._tempered(loglik, logprior)
-        logw -= logw.max()
-        weights = np.exp(logw)
-        total = weights.sum()
+            self._match_covariance(propagated[good, 4] / c[good], propagated[good, 5], self.weights[good], measured)
+        use_pose = cfg.pose_likelihood and bool(used[0])
+        if cfg.compiled:
+            sp, sh = math.sqrt(2) * cfg.position_std, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
+            loglik = _kernels().log_likelihoods(
+                propagated, c, good, new_pose, np.zeros(2) if measured is None else measured, measured is not None, use_pose,
+                cfg.sigma_v, cfg.sigma_w, sp, sh,
+            )  # fmt: skip
+        else:
+            with np.errstate(all="ignore"):  # lost particles are masked out
+                v, w = propagated[:, 4] / np.where(good, c, 1.0), propagated[:, 5]
+                loglik = np.where(good, self._log_likelihood(propagated[:, :4], new_pose, v, w, measured, use_pose), -np.inf)
+        if cfg.min_ess > 0:
+            loglik = self._tempered(loglik, np.log(np.maximum(self.weights, 1e-300)))
+        posterior = _kernels().posterior if cfg.compiled else self._posterior_numpy
+        weights, total, z, mean, cov, ess = posterior(loglik, self.weights, propagated, c, good, math.cos(new_pose[2] - new_pose[3]))
         for i in (0, 1):
             if used[i]:
                 self._seen_at[i] = t
         self._t, self._pose = t, new_pose
-        if not np.isfinite(total) or total <= 0:
+        if not math.isfinite(total) or total <= 0:
             self.stats["recovered: weights collapsed"] += 1
             self._initialise(new_pose, measured)
             return used
-        self._finish_step(z, weights, new_pose, c, n)
+        self.z, self.weights, self._mean, self._cov = z, weights, mean, cov
+        if ess < cfg.ess_threshold * n or cfg.ess_threshold >= 1.0:
+            self._resample()
         return used
+
+    @staticmethod
+    def _prior_moments_numpy(propagated, noise_v, noise_w, q_v, q_w, weights, cos_min):
+        """_prior_moments's numpy reference (the kernel's docstring says what)."""
+        predicted_pose, z = propagated[:, :4], propagated[:, 4:]
+        c = np.cos(predicted_pose[:, 2] - predicted_pose[:, 3])
+        z[:, 0] += q_v * c * noise_v
+        z[:, 1] += q_w * noise_w
+        good = np.isfinite(propagated).all(axis=1) & (np.abs(c) > cos_min)
+        count = int(good.sum())
+        if count == 0:
+            return c, good, count, np.zeros(4), np.zeros(4)
+        prior = np.where(good, weights, 0.0)
+        total = prior.sum()
+        prior = prior / total if np.isfinite(total) and total > 0 else good / count  # weights lost: recovered later
+        predicted = prior @ np.where(good[:, None], predicted_pose, 0.0)
+        spread = prior @ (np.where(good[:, None], predicted_pose, predicted) - predicted) ** 2
+        return c, good, count, predicted, spread
+
+    def _posterior_numpy(self, loglik, weights, propagated, c, good, c_new):
+        """_posterior's numpy reference (the kernel's docstring says what)."""
+        logw = np.log(np.maximum(weights, 1e-300)) + loglik
+        with np.errstate(invalid="ignore"):  # every log-weight -inf: NaN, the caller recovers
+            logw -= logw.max()
+        weights = np.exp(logw)
+        total = float(weights.sum())
+        if not np.isfinite(total) or total <= 0:
+            return weights, total, None, None, None, 0.0
+        weights /= weights.sum()
+        # z is carried to the new pose: the same (v1, w1) at the new hitch angle
+        z = np.where(good[:, None], propagated[:, 4:], 0.0)
+        z[:, 0] *= c_new / np.where(good, c, 1.0)
+        self._estimate_from(z, weights, c_new)
+        return weights, total, z, self._mean, self._cov, 1.0 / float(np.sum(weights**2))
 
     def _repeated(self, pose, seen, predicted, spread):
         """A body whose pose repeats the previous one to the bit while the prediction says, beyond
@@ -627,18 +773,6 @@ class ParticleFilter:
             logw = logw - 0.5 * ((d[:, 0] ** 2 + d[:, 1] ** 2) / sp**2 + wrap_angle(d[:, 2]) ** 2 / sh**2)
         return logw
 
-    def _finish_step(self, z, weights, pose, c, n):
-        cfg = self.config
-        weights /= weights.sum()
-        # z is carried to the new pose: the same (v1, w1) at the new hitch angle
-        c_new = math.cos(pose[2] - pose[3])
-        z[:, 0] *= c_new / c
-        self.z, self.weights = z, weights
-        ess = 1.0 / float(np.sum(weights**2))
-        self._estimate_from(self.z, weights, c_new)
-        if ess < cfg.ess_threshold * n or cfg.ess_threshold >= 1.0:
-            self._resample()
-
     def _estimate_from(self, z, weights, c):
         y = np.column_stack([z[:, 0] / c, z[:, 1]])
         mean = weights @ y
@@ -653,7 +787,7 @@ class ParticleFilter:
             # the same draws in the same order as below, the rest in one kernel
             offsets = self.rng.random(n) if cfg.resampler == "stratified" else np.full(n, self.rng.random())
             normals = self.rng.standard_normal(self.z.shape) if cfg.roughening > 0 else np.zeros(self.z.shape)
-            self.z, self.bias, self.delay_share = _resample_kernel()(
+            self.z, self.bias, self.delay_share = _kernels().resampled(
                 self.weights, offsets, np.ascontiguousarray(self.z), self.bias, self.delay_share, normals, cfg.roughening, n ** (-0.5)
             )
             self.weights = np.full(n, 1.0 / n)

@@ -103,14 +103,67 @@ def test_same_seed_same_estimates_bit_for_bit():
 
 def test_numbas_kernel_gives_the_numpy_references_estimates():
     """The filter with its compiled propagation (the default) and with the numpy reference: the
-    same estimates, step by step, on the levers' configuration too."""
-    for extra in ({}, MODEL_MISMATCH_LEVERS):
+    same estimates, step by step, on the levers' configuration too, and with the likelihood
+    tempered (numpy's in both: between the kernels)."""
+    for extra in ({}, MODEL_MISMATCH_LEVERS, {"pose_likelihood": True, "min_ess": 0.5}):
         runs = []
         for compiled in (True, False):
             plant, rng = Plant(z0=(0.15, 0.1)), np.random.default_rng(2)
             pf = ParticleFilter(config=PFConfig(compiled=compiled, **extra), seed=7)
             runs.append(np.array([(e.v, e.w, *e.covariance.ravel()) for e, _, _ in drive(pf, plant, 40, rng)]))
         np.testing.assert_allclose(runs[0], runs[1], rtol=1e-9, atol=1e-12)
+
+
+def test_the_steps_kernels_are_their_numpy_references_with_lost_particles_in_the_batch():
+    """The step's kernels (prior moments, log-likelihoods, posterior) against their numpy
+    references on a batch where particles diverged (NaN, inf) or reached the jack-knife, with
+    and without a measured velocity and the pose likelihood, and with weights that collapse: the
+    same good particles, moments, weights, z and estimate, to rounding; the same underflow."""
+    from dmr_dynamics.model import JACKKNIFE_COS_MIN
+    from dmr_estimator.particle_filter import _kernels
+
+    rng = np.random.default_rng(4)
+    n = 50
+    kernels, pf = _kernels(), ParticleFilter(config=PFConfig(particles=n))
+    for case in range(6):
+        base = np.column_stack([rng.normal(0, 0.01, (n, 3)), rng.normal(0, 0.3, n), rng.normal(0.2, 0.05, n), rng.normal(0, 0.3, n)])
+        base[3, 0], base[7, 5], base[11, 4] = np.nan, np.inf, -np.inf  # diverged
+        base[15, 3] = base[15, 2] + math.pi / 2  # at the jack-knife
+        weights = rng.random(n)
+        weights /= weights.sum()
+        noise_v, noise_w = rng.standard_normal(n), rng.standard_normal(n)
+        results = []
+        for moments in (kernels.prior_moments, pf._prior_moments_numpy):
+            propagated = base.copy()
+            c, good, count, mean, spread = moments(propagated, noise_v, noise_w, 0.01, 0.05, weights, JACKKNIFE_COS_MIN)
+            results.append((propagated, c, good, count, mean, spread))
+        (p_k, c_k, good_k, count_k, mean_k, spread_k), (p_n, c_n, good_n, count_n, mean_n, spread_n) = results
+        assert np.array_equal(good_k, good_n) and count_k == count_n == n - 4
+        np.testing.assert_array_equal(c_k, c_n)
+        np.testing.assert_allclose(p_k[good_k], p_n[good_n], rtol=1e-15)
+        np.testing.assert_allclose(np.concatenate([mean_k, spread_k]), np.concatenate([mean_n, spread_n]), rtol=1e-12, atol=1e-18)
+        pose = mean_k + rng.normal(0, 0.005, 4)
+        measured, use_measured, use_pose = rng.normal(0.2, 0.1, 2), case % 2 == 0, case % 3 != 2
+        with np.errstate(all="ignore"):
+            v, w = p_n[:, 4] / np.where(good_n, c_n, 1.0), p_n[:, 5]
+            pf.config = PFConfig(particles=n, pose_likelihood=use_pose)
+            reference = np.where(good_n, pf._log_likelihood(p_n[:, :4], pose, v, w, measured if use_measured else None), -np.inf)
+        sp, sh = math.sqrt(2) * pf.config.position_std, math.sqrt(2) * pf.config.sigma_heading
+        loglik = kernels.log_likelihoods(p_k, c_k, good_k, pose, measured, use_measured, use_pose, 0.1, 0.3, sp, sh)
+        np.testing.assert_allclose(loglik, reference, rtol=1e-12)
+        c_new = math.cos(pose[2] - pose[3])
+        if case == 5:  # every weight underflows: both say so, and the caller recovers
+            loglik = np.full(n, -np.inf)
+        ours, theirs = (
+            kernels.posterior(loglik, weights, p_k, c_k, good_k, c_new),
+            pf._posterior_numpy(loglik, weights, p_n, c_n, good_n, c_new),
+        )
+        if case == 5:
+            assert not (math.isfinite(ours[1]) and ours[1] > 0) and not (math.isfinite(theirs[1]) and theirs[1] > 0)
+            continue
+        for a, b in zip(ours, theirs):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+        assert ours[2][3].tolist() == [0.0, 0.0] and ours[0][3] == 0.0  # a lost particle: no weight, z zeroed
 
 
 def test_the_compiled_resampling_is_the_numpy_one_bit_for_bit():
