@@ -7,7 +7,9 @@ is worth in the closed loop, against ideal and raw measured velocities: `./dmr b
 Prints the time per filter step at 200, 1,000 and 10,000 particles, with numba's propagation
 kernel (the default) and with the numpy reference, and the ratio against the baseline kept
 here: Algorithm 1 written directly, one particle at a time (scalar model, RK4 per particle,
-weights, systematic resampling), run in the same process on the same inputs.
+weights, systematic resampling), run in the same process on the same inputs. Then the
+library's closed loop with the filter (trial 1, 60 s) as a multiple of real time, with the
+filter's kernels and with its numpy reference, alternated.
 """
 
 import math
@@ -106,7 +108,31 @@ def main(argv=None):
     loop = (time.perf_counter() - start) / steps
     print(f"baseline loop over particles, 1000: {loop * 1e3:8.2f} ms/step")
     print(f"speed-up at 1000 particles: {loop / results[1000, True]:.0f}x (numpy reference {loop / results[1000, False]:.0f}x)")
+    closed_loop_speed()
     return 0
+
+
+def closed_loop_speed(rounds=3):
+    """The library's closed loop with the filter (trial 1, 60 s, 200 particles) with the filter's
+    kernels and with its numpy reference, alternated `rounds` times (a drift of the host within
+    a round cancels in the median)."""
+    from dmr_bringup.closed_loop import simulate
+    from dmr_bringup.scenario import load_scenario
+
+    scenario = load_scenario("trial1_sinusoid").with_(duration=60.0, estimator="particle_filter")
+    simulate(scenario.with_(duration=1.0))  # the plant's and the filter's kernels loaded, the plan built
+    walls = {True: [], False: []}
+    for _ in range(rounds):
+        for compiled in (True, False):
+            start = time.perf_counter()
+            simulate(scenario.with_(estimator_params={"compiled": compiled}))
+            walls[compiled].append(time.perf_counter() - start)
+    kernels, reference = (float(np.median(walls[c])) for c in (True, False))
+    print(
+        f"closed loop with the filter, 60 s, trial 1: {kernels:.2f} s wall, {60.0 / kernels:.0f}x real time "
+        f"(per round {', '.join(f'{60.0 / w:.0f}x' for w in walls[True])}); with the filter's numpy reference "
+        f"{reference:.2f} s, {60.0 / reference:.0f}x ({reference / kernels:.2f}x the wall)"
+    )
 
 
 def _accuracy_run(job):

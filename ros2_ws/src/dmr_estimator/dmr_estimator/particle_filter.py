@@ -188,6 +188,11 @@ class PFConfig:
         (32 % once on the realistic robot; `./dmr bench estimator --accuracy`)."""
         return math.hypot(self.sigma_position, self.pose_model_error)
 
+    @functools.cached_property
+    def jitter_scale(self) -> np.ndarray:
+        """(4, 1): the std of each particle's draw of the mocap pose (x1, y1, th1, th2)."""
+        return np.array([[self.position_std], [self.position_std], [self.sigma_heading], [self.sigma_heading]])
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -451,23 +456,26 @@ class ParticleFilter:
         (None: differentiate successive poses). A body whose entries are not all finite was not
         seen this period (occluded): the step predicts it. Never raises on bad input, never
         returns NaN."""
+        # the checks on floats: a handful of numbers, where numpy's per-call cost was a tenth of the step
         pose = np.asarray(pose, dtype=float)
         voltage = np.asarray(voltage, dtype=float)
         if not np.isfinite(t):
             return self._reject("non-finite timestamp", t)
         if pose.shape != (4,):
             return self._reject("malformed pose", t)
-        if voltage.shape != (2,) or not np.all(np.isfinite(voltage)):
+        if voltage.shape != (2,) or not all(map(math.isfinite, voltage.tolist())):
             return self._reject("non-finite or malformed voltage", t)
         if measured is not None:
             measured = np.asarray(measured, dtype=float)
-            if measured.shape != (2,) or not np.all(np.isfinite(measured)):
+            if measured.shape != (2,) or not all(map(math.isfinite, measured.tolist())):
                 return self._reject("non-finite or malformed measured velocity", t)
         if self._t is not None and t <= self._t:
             return self._reject("repeated timestamp" if t == self._t else "timestamp went backwards", t)
-        seen = np.array([np.all(np.isfinite(pose[:3])), np.isfinite(pose[3])])
+        x1, y1, th1, th2 = pose.tolist()
+        seen = np.array([math.isfinite(x1) and math.isfinite(y1) and math.isfinite(th1), math.isfinite(th2)])
         if self._pose is not None:  # unwrap headings against the previous pose
-            pose[2:] = self._pose[2:] + wrap_angle(pose[2:] - self._pose[2:])
+            _, _, last1, last2 = self._pose.tolist()
+            pose[2], pose[3] = last1 + wrap_angle(th1 - last1), last2 + wrap_angle(th2 - last2)
         if not self.initialised or t - self._t > self.config.max_gap:
             if not seen.all():
                 return self._reject("no complete pose to start from", t)
@@ -502,7 +510,7 @@ class ParticleFilter:
         (`normals` (4, I), standard normal): returns (I, 6), the predicted pose_i and z_i."""
         cfg, p, m = self.config, self.params, self.model
         lim = p.voltage_limit
-        applied = np.clip(voltage, -lim, lim)[:, None]
+        applied = np.array([[min(max(v, -lim), lim)] for v in voltage.tolist()])  # (2, 1): clipped, on floats
         if cfg.delay_walk > 0:
             # each particle's share of the period still under the previous command (actuation delay):
             # the mean voltage over the period, which is what moves the robot over it
@@ -511,9 +519,9 @@ class ParticleFilter:
         drive = p.motor_gain * applied + self.bias.T  # (2, I)
         # each particle starts from its own draw of the (noisy) mocap pose, so that the spread of the
         # predictions carries the pose noise too, the hitch angle's above all
-        jitter = normals * np.array([[cfg.position_std], [cfg.position_std], [cfg.sigma_heading], [cfg.sigma_heading]])
+        jitter = normals * cfg.jitter_scale
         # The hitch angle relaxes with time constant h2 / v1: RK4 needs sub-steps well below it.
-        v_max = float(np.max(np.abs(self.z[:, 0]))) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
+        v_max = float(np.abs(self.z[:, 0]).max()) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
         # h v / h2 <= 1: accurate, well inside RK4 stability. Capped: a particle faster than the cap
         # allows is diverging (a long unseen prediction took one to 1e96 m/s, and the uncapped count
         # overflowed); under-stepped, it goes non-finite and loses its weight below.
