@@ -221,9 +221,10 @@ class SlidingModeController(Controller):
     def _regressors(self, st, ref):
         """phi_j of (34): 1, |q|, |z| |J_dot|, |z|^2."""
         q_dot = self.model.qdot(st.q, st.z)
-        jdot = float(np.linalg.norm(self.model.J_dot(st.q, q_dot)))
-        zn = float(np.linalg.norm(st.z))
-        return np.array([1.0, float(np.linalg.norm(st.q)), zn * jdot, zn * zn])
+        # Euclidean (Frobenius) norms as math.hypot: np.linalg.norm's per-call cost was a tenth of the step
+        jdot = math.hypot(*self.model.J_dot(st.q, q_dot).ravel().tolist())
+        zn = math.hypot(*st.z.tolist())
+        return np.array([1.0, math.hypot(*st.q.tolist()), zn * jdot, zn * zn])
 
     def _robust(self, st, s, u, ref, dt):
         cfg, mem = self.config, self._mem
@@ -256,7 +257,7 @@ class SlidingModeController(Controller):
             if na > 0:
                 # Inside the layer the term is a linear gain of about |M0^-1| rho_hat / layer on s;
                 # the layer widens so that gain times the period stays small (stable at 10 Hz).
-                layer = max(cfg.robust_boundary_layer, LAYER_FACTOR * float(np.linalg.norm(M_inv)) * rho_hat * dt)
+                layer = max(cfg.robust_boundary_layer, LAYER_FACTOR * math.hypot(*M_inv.ravel().tolist()) * rho_hat * dt)
                 scale = min(1.0, ns / layer) if layer > 0 else 1.0
                 delta = -(a / na) * (nw / na) * rho_hat * scale
             adapt = ns > cfg.dead_zone
