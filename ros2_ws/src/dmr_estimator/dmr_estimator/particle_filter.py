@@ -5,16 +5,16 @@ Internally a particle is (x1, y1, th1, th2) and z = [v1 cos(th1 - th2), w1] (7),
 same information under the no-slip constraints: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1,
 th2' from (3).
 
-One step (`update`), for I particles at once (numpy, no loop over particles):
+One step (`update`), for I particles at once: numba's kernels (`compiled`, the default; a loop per
+particle, compiled, `_kernels`) or numpy over the particles (the reference; the tests hold the
+two equal). `./dmr bench estimator` prints both:
 
 1. Sampling: every particle starts from a draw of the latest mocap pose (Vicon measures the pose
    well; only the velocities are really uncertain) and its own velocity, and is propagated through (6) and (9)
    over the sample period with the applied wheel voltages, each particle with its own back-EMF
    (tau = a V - c omega_wheel + b_i), by RK4 in `substeps`, plus process noise on (v1, w1).
-   The propagation is DMRModel.propagate_poses, from the drawn poses to the predicted ones:
-   numba's kernel (`compiled`, the default; one loop per particle, the pose conversions (1)-(2)
-   inside it) or numpy over the particles per RK4 stage (the reference; the tests hold the two
-   equal). `./dmr bench estimator` prints both.
+   The propagation is DMRModel.propagate_poses, from the drawn poses to the predicted ones (its
+   kernel has the pose conversions (1)-(2) inside it). The step's normal draws are one call.
    b_i is a wheel-torque bias that each particle carries and the filter infers along with the
    velocities (a random walk): friction, a deadband or motor constants off their nominal values
    would otherwise pull every particle to the model's wrong steady speed, faster than any
@@ -126,7 +126,7 @@ class PFConfig:
     reacquire_frames: int = 3  # consecutive rejected poses that agree with each other: a new track there
     converged_std_v: float = 0.05  # m/s: after a loss, tracking resumes once the std of v1 is below this
     converge_first: bool = False  # the first track waits for that too (a respawned estimator: the robots are moving)
-    compiled: bool = True  # numba's kernels: the propagation (DMRModel.propagate_poses), the resampling; False: the numpy reference
+    compiled: bool = True  # numba's kernels (the propagation, the step's arithmetic, the resampling); False: the numpy reference
 
     def __post_init__(self):
         if not (isinstance(self.particles, int) and self.particles >= 2):
