@@ -25,6 +25,7 @@ death, kill and respawn goes on /diagnostics as `launcher: supervisor`, so the b
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -38,9 +39,10 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from dmr_common.conversions import stamp_seconds
 from dmr_common.handshake import Handshake
-from dmr_common.topics import CLOCK, DIAGNOSTICS, FOLLOWER_POSE, LEADER_POSE, START, VELOCITY_ESTIMATE
+from dmr_common.topics import CLOCK, DIAGNOSTICS, FOLLOWER_POSE, LEADER_POSE, START, VELOCITY_ESTIMATE, WHEEL_VOLTAGE
 from geometry_msgs.msg import PoseStamped, TwistWithCovarianceStamped
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
 
 from dmr_estimator.particle_filter import PFConfig
@@ -128,6 +130,13 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     sim_now = [0.0]
     # depth 1: the run loop below reads the newest tick 20 times a second, not every period
     clock_sub = node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 1)
+    # --fast: the bridge's voltage stamped with the run's end says that the last period's messages
+    # are out (it is the last of them the recorder needs); the recorder, stopped last, takes them
+    last_voltage = [-math.inf]
+    if fast:
+        node.create_subscription(
+            JointState, WHEEL_VOLTAGE.name, lambda m: last_voltage.__setitem__(0, stamp_seconds(m.header.stamp)), WHEEL_VOLTAGE.qos(1)
+        )
     start_pub = node.create_publisher(Empty, START.name, START.qos())
     diagnostics_pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name, DIAGNOSTICS.qos())
     handshake = Handshake(node, [start_pub, diagnostics_pub], [clock_sub])
@@ -172,7 +181,8 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
             # 20 times a second, the newest /clock: spinning on every tick cost the launcher 3 ms
             # of CPU per period of a --fast run (a kill is exact anyway: dmr_sim holds its period)
             interrupted.wait(0.05)
-            rclpy.spin_once(node, timeout_sec=0)
+            for _ in range(2):  # one callback a call: the newest /clock and, in --fast, voltage
+                rclpy.spin_once(node, timeout_sec=0)
             elapsed = sim_now[0] if fast else time.monotonic() - t_start
             due = [k for k in kills if elapsed >= k.at]
             for kill in due:
@@ -190,7 +200,10 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
                     rclpy.spin_once(node, timeout_sec=0.05)
                 raise
             if fast and elapsed >= scenario.duration:
-                time.sleep(0.5)  # the last period's messages are on their way to the recorder
+                # until the last period's command is out, at most 0.5 s (a fault may have stopped it)
+                deadline = time.monotonic() + 0.5
+                while last_voltage[0] < scenario.duration - 1e-6 and time.monotonic() < deadline:
+                    rclpy.spin_once(node, timeout_sec=0.01)
             if tty:
                 print(f"\r  t = {elapsed:6.1f} / {scenario.duration:g} s", end="", flush=True)
             if elapsed >= scenario.duration:
