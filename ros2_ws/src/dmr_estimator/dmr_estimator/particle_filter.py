@@ -297,11 +297,10 @@ def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose
         if not good[i]:
             loglik[i] = -math.inf
             continue
-        c = math.cos(propagated[i, 2] - propagated[i, 3])
         value = 0.0
         if use_measured:
             value = value - 0.5 * (
-                ((measured[0] - propagated[i, 4] / c) / sigma_v) ** 2 + ((measured[1] - propagated[i, 5]) / sigma_w) ** 2
+                ((measured[0] - propagated[i, 4] / c[i]) / sigma_v) ** 2 + ((measured[1] - propagated[i, 5]) / sigma_w) ** 2
             )
         if use_pose:
             dx, dy = propagated[i, 0] - pose[0], propagated[i, 1] - pose[1]
