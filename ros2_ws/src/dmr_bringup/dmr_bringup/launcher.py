@@ -130,7 +130,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     sim_now = [0.0]
     # depth 1: the run loop below reads the newest tick 20 times a second, not every period
     clock_sub = node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 1)
-    # --fast: the bridge's voltage stamped with the run's end says that the last period's messages
+    # --fast: the bridge's voltage stamped with the last period's time says that period's messages
     # are out (it is the last of them the recorder needs); the recorder, stopped last, takes them
     last_voltage = [-math.inf]
     if fast:
@@ -202,7 +202,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
             if fast and elapsed >= scenario.duration:
                 # until the last period's command is out, at most 0.5 s (a fault may have stopped it)
                 deadline = time.monotonic() + 0.5
-                while last_voltage[0] < scenario.duration - 1e-6 and time.monotonic() < deadline:
+                while last_voltage[0] < sim_now[0] - 1e-6 and time.monotonic() < deadline:
                     rclpy.spin_once(node, timeout_sec=0.01)
             if tty:
                 print(f"\r  t = {elapsed:6.1f} / {scenario.duration:g} s", end="", flush=True)

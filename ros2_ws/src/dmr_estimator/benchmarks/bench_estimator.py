@@ -4,8 +4,8 @@ covariance (coverage of the 95 % ellipse, NEES) per trial and plant: `./dmr benc
 is worth in the closed loop, against ideal and raw measured velocities: `./dmr bench estimator
 --closed-loop [SEEDS]`.
 
-Prints the time per filter step at 200, 1,000 and 10,000 particles, with numba's propagation
-kernel (the default) and with the numpy reference, and the ratio against the baseline kept
+Prints the time per filter step at 200, 1,000 and 10,000 particles, with numba's kernels (the
+default) and with the numpy reference, and the ratio against the baseline kept
 here: Algorithm 1 written directly, one particle at a time (scalar model, RK4 per particle,
 weights, systematic resampling), run in the same process on the same inputs. Then the
 library's closed loop with the filter (trial 1, 60 s) as a multiple of real time, with the
