@@ -40,9 +40,9 @@ from dmr_common.topics import (
 )
 from geometry_msgs.msg import PoseArray, TwistWithCovarianceStamped
 
-from dmr_dynamics.model import DMRParams, warm
+from dmr_dynamics.model import DMRParams
 
-from .particle_filter import ParticleFilter, PFConfig
+from .particle_filter import ParticleFilter, PFConfig, warm
 
 
 class EstimatorNode(DMRNode):
@@ -63,9 +63,10 @@ class EstimatorNode(DMRNode):
         params = self.declare_section("model", DMRParams)
         self.filter = ParticleFilter(params, self.declare_section("pf", PFConfig), seed=cfg["seed"])
         if self.filter.config.compiled:
-            # numba's import and the kernel's load from its cache (~1.5 s here), while Fast DDS
-            # discovers the participant, before the subscriptions exist and the node reports
-            # ready: never in a step (loaded in the first one, a replay at 4x lost 16 periods)
+            # numba's import and the kernels' load from their cache (the model's and the filter's
+            # step, ~1.5 s here), while Fast DDS discovers the participant, before the
+            # subscriptions exist and the node reports ready: never in a step (loaded in the
+            # first one, a replay at 4x lost 16 periods)
             warm()
         same = ("follower", "twist") if cfg["use_twist"] else ("follower",)
         stale = cfg["stale_timeout"]
