@@ -129,7 +129,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     node = rclpy.create_node(f"dmr_launcher_{os.getpid()}")
     sim_now = [0.0]
     # depth 1: the run loop below reads the newest tick 20 times a second, not every period
-    clock_sub = node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 1)
+    node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 1)
     # --fast: the bridge's voltage stamped with the last period's time says that period's messages
     # are out (it is the last of them the recorder needs); the recorder, stopped last, takes them
     last_voltage = [-math.inf]
@@ -139,7 +139,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         )
     start_pub = node.create_publisher(Empty, START.name, START.qos())
     diagnostics_pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name, DIAGNOSTICS.qos())
-    handshake = Handshake(node, [start_pub, diagnostics_pub], [clock_sub])
+    handshake = Handshake(node)  # the launcher's own publishers and subscriptions are a party's
 
     def tell():
         """Print and publish what the supervisor saw (the bag keeps it)."""

@@ -107,7 +107,7 @@ def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, n
             spec = Topic(topic, type_name, latched=topic in LATCHED)  # a bag may hold topics that are not ours
             publishers[topic] = node.create_publisher(spec.msg_class, remaps.get(topic, topic), spec.qos(100, writer=True))
     clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
-    handshake = Handshake(node, [*publishers.values(), *([clock_pub] if clock_pub else [])])
+    handshake = Handshake(node)  # the replay's publishers are a party's
 
     def listeners(topic):
         """How many reporting nodes subscribe `topic`, and how many of them hear the replay."""

@@ -50,13 +50,15 @@ def parse(msg: DiagnosticStatus) -> dict[tuple[str, str], int]:
 
 
 class Handshake:
-    """The starter's side: collects the reports and says what is not matched yet. `publishers`,
-    `subscriptions`: the starter's own, a party too (the launcher publishes /dmr/start,
-    replay the bag's topics)."""
+    """The starter's side: collects the reports and says what is not matched yet. The starter
+    (its `node`) is a party too, with every publisher and subscription it has when asked (the
+    launcher publishes /dmr/start and reads /clock, replay publishes the bag's topics): one left
+    out would let its match stand in for a party's in a writer's count (the launcher's reader of
+    the bridge's voltage for the estimator's, which then missed period 0's)."""
 
-    def __init__(self, node, publishers=(), subscriptions=()):
+    def __init__(self, node):
         self.reports: dict[str, dict[tuple[str, str], int]] = {}
-        self.publishers, self.subscriptions = list(publishers), list(subscriptions)
+        self.node = node
         self._sub = node.create_subscription(DiagnosticStatus, READY.name, self._on, READY.qos(100))
 
     def _on(self, msg):
@@ -69,7 +71,7 @@ class Handshake:
         """What stops the start of a run of the nodes `names` (nothing: go), one line per gap."""
         missing = [f"{n}: no report yet" for n in names if n not in self.reports]
         parties = {n: self.reports[n] for n in names if n in self.reports}
-        parties["(starter)"] = counts(self.publishers, self.subscriptions)
+        parties["(starter)"] = counts(self.node.publishers, self.node.subscriptions)
         return missing + gaps(parties)
 
 
