@@ -40,7 +40,7 @@ _own, _graphs = _test_domains()
 if os.environ.get("PYTEST_XDIST_WORKER") or "ROS_DOMAIN_ID" not in os.environ:
     os.environ["ROS_DOMAIN_ID"] = str(_own)
 os.environ.setdefault("DMR_TEST_GRAPH_DOMAIN", str(_graphs))
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)  # the graph's own profile, whatever the shell says
 ros_environment(None)
 os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
 

@@ -152,24 +152,17 @@ PROCESS_MODES = (
 )
 
 
-FASTDDS_DEFAULTS = """<?xml version="1.0" encoding="UTF-8" ?>
-<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>
-  <participant profile_name="fastdds_defaults" is_default_profile="true"><rtps/></participant>
-</profiles></dds>
-"""
-
-
 def start_times(tmp: Path, runs: int) -> int:
     """5.: seconds from the processes up to the graph connected, per discovery profile."""
     from dmr_bringup.supervisor import FASTDDS_PROFILE
 
-    defaults = tmp / "fastdds_defaults.xml"
-    defaults.write_text(FASTDDS_DEFAULTS)
+    defaults = tmp / "fastdds_defaults.xml"  # the same transport, Fast DDS's own discovery timing
+    defaults.write_text(re.sub(r"\s*<discovery_config>.*?</discovery_config>", "", FASTDDS_PROFILE.read_text(), flags=re.S))
     cases = {"Fast DDS's discovery timing (baseline)": defaults, "DMR's profile (fastdds_profile.xml)": FASTDDS_PROFILE}
     times = {name: [] for name in cases}
     for k in range(runs):
         for j, (name, profile) in enumerate(cases.items()):
-            env = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
+            env = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(profile), "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT"}
             times[name].append(launch(tmp / f"start_{j}_{k}", "--fast", "--duration", "2", env=env)[2])
     print(f"start, processes up to graph connected, {runs} launch(es) each (viewer and recorder on):")
     for name, t in times.items():

@@ -101,21 +101,23 @@ FASTDDS_PROFILE = Path(__file__).resolve().parent / "fastdds_profile.xml"  # why
 
 
 def ros_environment(domain_id: int | None) -> dict:
-    """The children's environment (and ours, for the launcher's own node): the domain, discovery on
-    this host only, Fast DDS over UDP only and with DMR's discovery timing (FASTDDS_PROFILE)
-    unless the caller's environment says otherwise, unbuffered output.
+    """The children's environment (and ours, for the launcher's own node): the domain, DMR's Fast
+    DDS profile (FASTDDS_PROFILE: UDP on the loopback interface only, discovery on this host,
+    DMR's discovery timing; why in the file) unless the caller's environment names a profile,
+    unbuffered output.
 
-    Why not Fast DDS's shared-memory transport (its default beside UDP): a process killed while
-    it holds a lock of its shared-memory port blocks every writer to it until the port's health
-    check gives up. Measured here (a subscriber SIGKILLed 25 times beside a 200 Hz publisher,
-    2-core host under load): publish() blocked for up to 3.0 s with shared memory, 12 ms at most
-    over UDP; in a CI run the mocap and the bridge both froze 2.6 s when the estimator was
-    killed. A dead node must not stall the live ones."""
+    With DMR's profile the discovery range is SYSTEM_DEFAULT, whatever the caller's: under
+    LOCALHOST, rmw_fastrtps puts its own transports (shared memory and UDP) in place of the
+    profile's, and of FASTDDS_BUILTIN_TRANSPORTS (which this set alone up to session 14: the
+    graph ran on shared memory all along). A caller's own profile keeps the caller's range
+    (LOCALHOST if none)."""
     if domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(domain_id)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # the name Fast DDS 2.14 reads
+    if os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(FASTDDS_PROFILE):
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+    else:
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 

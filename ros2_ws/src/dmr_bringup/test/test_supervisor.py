@@ -29,3 +29,50 @@ def test_the_callers_own_profile_wins(monkeypatch, tmp_path):
     assert ros_environment(None)["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(tmp_path / "lab.xml")
     monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE")
     assert ros_environment(None)["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(FASTDDS_PROFILE)
+
+
+_TALKER = """
+import sys, time, rclpy
+from std_msgs.msg import String
+rclpy.init(); node = rclpy.create_node("dmr_transport_" + sys.argv[1])
+heard = []
+if sys.argv[1] == "talker":
+    pub = node.create_publisher(String, "/dmr_transport_check", 10)
+else:
+    node.create_subscription(String, "/dmr_transport_check", heard.append, 10)
+end = time.monotonic() + 20.0
+while time.monotonic() < end and not heard:
+    if sys.argv[1] == "talker":
+        pub.publish(String(data="hello"))
+    rclpy.spin_once(node, timeout_sec=0.05)
+shm = sorted({line.split()[-1] for line in open("/proc/self/maps") if "/dev/shm/fastrtps" in line})
+print("heard" if heard else "deaf", *shm)
+"""
+
+
+def _talk(env) -> tuple[str, list[str]]:
+    """A talker and a listener process on `env`: whether the listener heard it, and the Fast DDS
+    shared-memory segments the listener had mapped by then."""
+    talker = subprocess.Popen([sys.executable, "-c", _TALKER, "talker"], env=env, stdout=subprocess.DEVNULL)
+    try:
+        done = subprocess.run([sys.executable, "-c", _TALKER, "listener"], env=env, capture_output=True, text=True, timeout=60)
+    finally:
+        talker.kill()
+        talker.wait()
+    assert done.returncode == 0, done.stderr
+    word, *segments = done.stdout.split()
+    return word, segments
+
+
+def test_the_graph_talks_over_udp_and_maps_no_shared_memory(tmp_path):
+    """A killed process that holds a lock of its shared-memory port stalls every writer to it:
+    the graph's processes must not use Fast DDS's shared memory, and still hear each other."""
+    heard, segments = _talk(ros_environment(None))
+    assert heard == "heard" and segments == []
+    # the check sees shared memory where it is used: rmw_fastrtps' LOCALHOST range over a profile
+    # (a copy of DMR's: under another name it is the caller's own, and keeps the caller's range)
+    lab = tmp_path / "lab.xml"
+    lab.write_text(FASTDDS_PROFILE.read_text())
+    env = {**ros_environment(None), "FASTRTPS_DEFAULT_PROFILES_FILE": str(lab), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    heard, segments = _talk(env)
+    assert heard == "heard" and any("fastrtps_port" in s for s in segments)
