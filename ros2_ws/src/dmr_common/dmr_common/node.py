@@ -33,9 +33,11 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from . import handshake
-from .topics import DIAGNOSTICS, READY, Topic
+from .topics import CLOCK, DIAGNOSTICS, READY, Topic
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 # ROS parameters cannot hold inf: a parameter of this value or more means "no limit"
@@ -159,12 +161,34 @@ class DMRNode(Node):
         return self.create_publisher(topic.msg_class, topic.name, topic.qos(writer=True), event_callbacks=NO_PUBLISHER_EVENTS)
 
     def subscribe(self, topic: Topic, callback, name: str | None = None, raw: bool = False, depth: int | None = None):
-        """Subscribe `topic` (under `name` when remapped by a parameter; `raw`: the CDR bytes)."""
+        """Subscribe `topic` (under `name` when remapped by a parameter; `raw`: the CDR bytes).
+        A node that reads /clock on simulated time sets its clock from that reader (clock_setter)."""
+        if topic is CLOCK and self.get_parameter("use_sim_time").value:
+            set_clock, act = self.clock_setter(), callback
+
+            def callback(msg):
+                set_clock(deserialize_message(msg, ClockMsg) if raw else msg)  # before acting: now() is the new time
+                act(msg)
+
         subscription = self.create_subscription(
             topic.msg_class, name or topic.name, callback, topic.qos(depth), event_callbacks=NO_SUBSCRIPTION_EVENTS, raw=raw
         )
         self._inputs = [*getattr(self, "_inputs", []), subscription]
         return subscription
+
+    def clock_setter(self) -> Callable:
+        """What sets this node's simulated clock from a rosgraph_msgs Clock, in place of rclpy's
+        TimeSource, whose own /clock reader this removes (subscribe(CLOCK) uses it). Why: every
+        reader is a delivery that dmr_sim makes at the start of each lockstep period (a publish
+        took 25-55 us more a reader here over UDP), and a node with two readers had its clock and
+        its callback from two of them, in either order. dmr_sim keeps rclpy's reader of its own
+        /clock: its periods run in its serial thread, and the reader sets its clock in the
+        executor's (setting it from the period's thread, before the publish, made runs slower)."""
+        source = self._time_source  # rclpy's; no public way to share its reader
+        if source._clock_sub is not None:
+            self.destroy_subscription(source._clock_sub)
+            source._clock_sub = None
+        return source.clock_callback
 
     def inputs_matched(self) -> bool:
         """Every subscription has a publisher matched (once true, it stays true). A node that

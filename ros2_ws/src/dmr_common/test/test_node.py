@@ -107,3 +107,43 @@ def test_an_unknown_executor_is_refused_by_name():
     env = {**os.environ, "DMR_EXECUTOR": "multi"}
     result = subprocess.run([sys.executable, "-c", TICKER], capture_output=True, text=True, env=env, timeout=60)
     assert result.returncode != 0 and "DMR_EXECUTOR='multi': one of events, single" in result.stderr
+
+
+@pytest.mark.parametrize("raw", [False, True])
+def test_a_sim_time_node_that_reads_clock_has_one_reader_and_its_clock_is_set_before_its_callback(raw):
+    """rclpy's TimeSource reads /clock with a reader of its own: a node that reads /clock too
+    had two (two deliveries for the publisher, in either order). subscribe(CLOCK) keeps one,
+    which sets the node's clock first; a sim-time node that does not read /clock keeps rclpy's."""
+    from builtin_interfaces.msg import Time
+    from dmr_common.topics import CLOCK
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    context = rclpy.Context()
+    context.init()
+    sim_time = [Parameter("use_sim_time", value=True)]
+    try:
+        reader = Probe(context=context, parameter_overrides=sim_time)
+        seen = []
+        reader.subscribe(CLOCK, lambda msg: seen.append((reader.now(), msg)), raw=raw)
+        follower = DMRNode("follower", context=context, parameter_overrides=sim_time)
+        source = rclpy.create_node("source", context=context)
+        pub = source.create_publisher(Clock, CLOCK.name, CLOCK.qos(writer=True))
+        executor = SingleThreadedExecutor(context=context)
+        for node in (reader, follower, source):
+            executor.add_node(node)
+        for t in (5, 6):
+            for _ in range(200):  # until both readers are matched and have it
+                pub.publish(Clock(clock=Time(sec=t)))
+                executor.spin_once(timeout_sec=0.01)
+                if seen and seen[-1][0] == t and follower.now() == t:
+                    break
+        assert [now for now, _ in seen][-1] == 6.0 and all(now in (5.0, 6.0) for now, _ in seen)
+        assert isinstance(seen[-1][1], bytes if raw else Clock)
+        assert [s.topic_name for s in reader.subscriptions].count(CLOCK.name) == 1
+        assert [s.topic_name for s in follower.subscriptions].count(CLOCK.name) == 1 and follower.now() == 6.0
+        executor.shutdown()
+        for node in (reader, follower, source):
+            node.destroy_node()
+    finally:
+        context.shutdown()
