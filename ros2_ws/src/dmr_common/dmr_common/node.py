@@ -178,12 +178,11 @@ class DMRNode(Node):
 
     def clock_setter(self) -> Callable:
         """What sets this node's simulated clock from a rosgraph_msgs Clock, in place of rclpy's
-        TimeSource, whose own /clock reader this removes (subscribe(CLOCK) uses it). Why: every
-        reader is a delivery that dmr_sim makes at the start of each lockstep period (a publish
-        took 25-55 us more a reader here over UDP), and a node with two readers had its clock and
-        its callback from two of them, in either order. dmr_sim keeps rclpy's reader of its own
-        /clock: its periods run in its serial thread, and the reader sets its clock in the
-        executor's (setting it from the period's thread, before the publish, made runs slower)."""
+        TimeSource, whose own /clock reader this removes: for a node that reads /clock itself
+        (subscribe(CLOCK) uses it) or publishes it (dmr_sim). Why: every reader is a delivery
+        that dmr_sim makes at the start of each lockstep period (a publish took 25-55 us more a
+        reader here over UDP), and a node with two readers had its clock and its callback from
+        two of them, in either order."""
         source = self._time_source  # rclpy's; no public way to share its reader
         if source._clock_sub is not None:
             self.destroy_subscription(source._clock_sub)

@@ -113,7 +113,8 @@ def test_an_unknown_executor_is_refused_by_name():
 def test_a_sim_time_node_that_reads_clock_has_one_reader_and_its_clock_is_set_before_its_callback(raw):
     """rclpy's TimeSource reads /clock with a reader of its own: a node that reads /clock too
     had two (two deliveries for the publisher, in either order). subscribe(CLOCK) keeps one,
-    which sets the node's clock first; a sim-time node that does not read /clock keeps rclpy's."""
+    which sets the node's clock first; a sim-time node that does not read /clock keeps rclpy's
+    until it takes the clock over (clock_setter)."""
     from builtin_interfaces.msg import Time
     from dmr_common.topics import CLOCK
     from rclpy.executors import SingleThreadedExecutor
@@ -142,6 +143,10 @@ def test_a_sim_time_node_that_reads_clock_has_one_reader_and_its_clock_is_set_be
         assert isinstance(seen[-1][1], bytes if raw else Clock)
         assert [s.topic_name for s in reader.subscriptions].count(CLOCK.name) == 1
         assert [s.topic_name for s in follower.subscriptions].count(CLOCK.name) == 1 and follower.now() == 6.0
+        # a node that publishes /clock (dmr_sim) sets its own clock from what it publishes
+        set_own = follower.clock_setter()
+        set_own(Clock(clock=Time(sec=7)))
+        assert CLOCK.name not in [s.topic_name for s in follower.subscriptions] and follower.now() == 7.0
         executor.shutdown()
         for node in (reader, follower, source):
             node.destroy_node()
