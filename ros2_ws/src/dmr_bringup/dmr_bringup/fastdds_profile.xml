@@ -5,9 +5,10 @@
      a profile's transports with its own shared memory and UDP).
      Transport: UDP on the loopback interface only, no shared memory. A process killed while it
      holds a lock of its shared-memory port blocks every writer to it until the port's health
-     check gives up (publish() blocked up to 3.0 s in a kill loop under load, 12 ms over UDP; in
-     CI the mocap and the bridge froze 2.6 s when the estimator was killed). A dead node must not
-     stall the live ones.
+     check gives up (session 5: publish() blocked up to 3.0 s in a kill loop under load, and in
+     CI the mocap and the bridge froze 2.6 s when the estimator was killed; session 15's kill
+     loops, 35 kills, found at most 9 ms on either transport). A dead node must not stall the
+     live ones.
      Discovery: on this host only, unicast to 127.0.0.1 (what LOCALHOST does), and denser
      announcements: with Fast DDS's defaults (5 announcements 0.1 s apart, then one every 3 s) a
      participant that came up after another's burst waited for its next 3 s announcement: the
