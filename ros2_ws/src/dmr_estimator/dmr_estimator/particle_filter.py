@@ -348,6 +348,14 @@ def _posterior(loglik, weights, propagated, c, good, c_new):
     return new, total, z, mean, cov, 1.0 / squares
 
 
+def _moments(z, weights, c):
+    """Step 4 in numpy: the weighted mean and covariance of y = (v1, w1) = (z1 / c, z2)."""
+    y = np.column_stack([z[:, 0] / c, z[:, 1]])
+    mean = weights @ y
+    diff = y - mean
+    return mean, (weights[:, None] * diff).T @ diff
+
+
 @functools.cache
 def _kernels() -> types.SimpleNamespace:
     """The loops above compiled by numba (cache=True: `warm` compiles them at install, beside
@@ -634,8 +642,8 @@ class ParticleFilter:
         # z is carried to the new pose: the same (v1, w1) at the new hitch angle
         z = np.where(good[:, None], propagated[:, 4:], 0.0)
         z[:, 0] *= c_new / np.where(good, c, 1.0)
-        self._estimate_from(z, weights, c_new)
-        return weights, total, z, self._mean, self._cov, 1.0 / float(np.sum(weights**2))
+        mean, cov = _moments(z, weights, c_new)
+        return weights, total, z, mean, cov, 1.0 / float(np.sum(weights**2))
 
     def _repeated(self, pose, seen, predicted, spread):
         """A body whose pose repeats the previous one to the bit while the prediction says, beyond
@@ -780,12 +788,9 @@ class ParticleFilter:
             logw = logw - 0.5 * ((d[:, 0] ** 2 + d[:, 1] ** 2) / sp**2 + wrap_angle(d[:, 2]) ** 2 / sh**2)
         return logw
 
-    def _estimate_from(self, z, weights, c):
-        y = np.column_stack([z[:, 0] / c, z[:, 1]])
-        mean = weights @ y
-        diff = y - mean
-        self._mean = mean
-        self._cov = (weights[:, None] * diff).T @ diff
+    def _estimate_now(self):
+        """Step 4 over the particles as they are (at the latest pose's hitch angle)."""
+        self._mean, self._cov = _moments(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
 
     def _resample(self):
         cfg = self.config
@@ -816,12 +821,12 @@ class ParticleFilter:
     def _finish(self, t, accepted, reason="", used=(True, True)):
         self.stats["steps"] += 1
         if self._mean is None:  # (re)initialised this step: the estimate is the particles' spread
-            self._estimate_from(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
+            self._estimate_now()
         mean, cov = self._mean, self._cov
         if not all(map(math.isfinite, (*mean.tolist(), *cov.ravel().tolist()))):  # belt and braces: never emit NaN
             self.stats["recovered: non-finite estimate"] += 1
             self._initialise(self._pose, None)
-            self._estimate_from(self.z, self.weights, math.cos(self._pose[2] - self._pose[3]))
+            self._estimate_now()
             mean, cov = self._mean, self._cov
         if self._lost and all(used) and self._candidate is None and math.sqrt(max(cov[0, 0], 0.0)) <= self.config.converged_std_v:
             self._lost = False
