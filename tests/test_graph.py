@@ -10,7 +10,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dmr_common.topics import REFERENCE, TOPICS, TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
+from dmr_common.topics import (
+    LEADER_POSE,
+    REFERENCE,
+    TOPICS,
+    TRACKED_POSES,
+    TRUTH_LEADER,
+    VELOCITY_ESTIMATE,
+    WHEEL_TORQUE,
+    WHEEL_VOLTAGE,
+)
 from graph_run import DOMAIN, descendant, launch, launch_cmd
 
 from dmr_bringup.analysis import bag_metrics, load, series
@@ -105,6 +114,23 @@ def test_lockstep_has_one_voltage_and_one_reference_per_period(fast_runs):
         for topic in (WHEEL_VOLTAGE.name, REFERENCE.name):
             stamps = [round(t, 3) for t, _ in msgs[topic]]
             assert len(stamps) > 150 and len(stamps) == len(set(stamps)), (topic, sorted(t for t in set(stamps) if stamps.count(t) > 1))
+
+
+def test_lockstep_logs_each_answer_to_a_clock_at_that_clock(fast_runs):
+    """The recorder logs a message at the newest /clock sent before it (in batches, ordered by
+    the publishers' send times): what answers a period's /clock, from the truth to the torque,
+    is logged at that period, never at the one before (as a reference that overtook the /clock
+    at the recorder once was)."""
+    from rclpy.serialization import deserialize_message
+
+    answers = (TRUTH_LEADER, LEADER_POSE, REFERENCE, TRACKED_POSES, VELOCITY_ESTIMATE, WHEEL_TORQUE)
+    for _, bag in fast_runs:
+        for topic in answers:
+            offsets = set()
+            for _, _, data, log_time in read_messages(bag, [topic.name]):
+                stamp = deserialize_message(data, topic.msg_class).header.stamp
+                offsets.add(log_time - (stamp.sec * 1_000_000_000 + stamp.nanosec))
+            assert offsets == {0}, (topic.name, sorted(offsets)[:5])
 
 
 def test_bag_opens_with_independent_readers(fast_runs):

@@ -37,10 +37,9 @@ from collections import Counter
 from typing import NamedTuple
 
 import foxglove
-import rclpy
 from builtin_interfaces.msg import Duration, Time
 from dmr_common.conversions import quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
-from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, non_negative, positive, status
+from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, PolledInputs, non_negative, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
 from dmr_common.topics import (
@@ -137,19 +136,13 @@ class Viewer(DMRNode):
         for topic in TOPICS.values():
             schema = foxglove.Schema(name=topic.type, encoding="ros2msg", data=message_definition(topic.type).encode())
             self.channels[topic.name] = foxglove.Channel(topic.name, schema=schema, message_encoding="cdr")
-        self._polled = []  # (topic, subscription) taken by _poll
-        self._inputs_node = None
+        self._inputs_polled = PolledInputs(self) if cfg["poll_period"] > 0 else None  # taken by _poll
         for topic in SCENE_INPUTS:
-            if cfg["poll_period"] > 0 and topic.periodic:
-                if self._inputs_node is None:  # its own node: the executor would wake on each message of this one
-                    self._inputs_node = rclpy.create_node(f"{self.get_name()}_inputs", context=self.context, use_global_arguments=False)
-                subscription = self._inputs_node.create_subscription(
-                    topic.msg_class, topic.name, _ignored, topic.qos(POLLED_DEPTH), raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS
-                )
-                self._polled.append((topic, subscription))
+            if self._inputs_polled is not None and topic.periodic:
+                self._inputs_polled.add(topic, POLLED_DEPTH)
             else:
                 self.subscribe(topic, lambda data, t=topic: self._on(t, data), raw=True, depth=50)
-        if self._polled:
+        if self._inputs_polled is not None:
             self.create_timer(cfg["poll_period"], self._poll, clock=self.steady_clock)
         print(f"{BY_NAME['viewer'].ready_line}{self.address}", flush=True)  # the launcher reads the address here
         print(f"viewer: in the Foxglove app: {self.server.app_url()}", flush=True)
@@ -173,18 +166,10 @@ class Viewer(DMRNode):
             elif n <= 0 and name in self._view_relays:
                 self.destroy_subscription(self._view_relays.pop(name))
 
-    def polled_inputs(self):
-        return [subscription for _, subscription in self._polled]
-
     def _poll(self):
         """What came in on the polled inputs since the last batch, in the order it was sent."""
-        batch = []
-        for topic, subscription in self._polled:
-            # rclpy's own way to take a message (Executor._take_subscription, wait_for_message)
-            while (taken := subscription.handle.take_message(subscription.msg_type, True)) is not None:
-                data, info = taken
-                batch.append((info["source_timestamp"], topic, data))
-        batch.sort(key=lambda item: item[0])
+        batch = self._inputs_polled.take()
+        batch.sort(key=lambda item: item[0]["source_timestamp"])
         for _, topic, data in batch:
             self._on(topic, data)
 
@@ -263,8 +248,8 @@ class Viewer(DMRNode):
 
     def on_shutdown(self):
         self.server.stop()
-        if self._inputs_node is not None:
-            self._inputs_node.destroy_node()
+        if self._inputs_polled is not None:
+            self._inputs_polled.destroy()
 
 
 class _Vector(NamedTuple):
@@ -381,10 +366,6 @@ def _reference_cdr(data: bytes) -> _StampedPoint:
     duration_sec, duration_nanosec = struct.unpack_from("<iI", data, offset)
     point = _Point(transforms, *twists, Duration(sec=duration_sec, nanosec=duration_nanosec))
     return _StampedPoint(Time(sec=sec, nanosec=nanosec), point)
-
-
-def _ignored(_data):
-    """The polled subscriptions' callback, never called: nobody spins their node."""
 
 
 # a point of the plan or a trail is drawn in many messages: made once (most of a scene's cost)

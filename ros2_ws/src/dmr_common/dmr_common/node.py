@@ -122,6 +122,7 @@ class DMRNode(Node):
         super().__init__(name, **kwargs)
         self.cfg = declare_params(self, self.PARAMS)
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._polled: list[PolledInputs] = []
         self._diagnostics_pub = self.publisher(DIAGNOSTICS)
         self.create_timer(1.0, self._publish_diagnostics)
         # the start handshake: matched counts on /dmr/ready when they change (on the steady clock:
@@ -198,9 +199,9 @@ class DMRNode(Node):
         return self._matched
 
     def polled_inputs(self) -> list:
-        """Subscriptions this node takes from itself, outside the executor (the viewer's batches):
+        """Subscriptions this node takes from itself, outside the executor (its PolledInputs):
         reported in the start handshake as its own."""
-        return []
+        return [subscription for polled in self._polled for _, subscription in polled.subscriptions]
 
     def unmatched_inputs(self) -> list[str]:
         return [s.topic_name for s in getattr(self, "_inputs", []) if s.get_publisher_count() == 0]
@@ -240,6 +241,40 @@ class DMRNode(Node):
     def main(cls, args=None) -> int:
         """rclpy boilerplate: init, construct, spin until Ctrl-C / SIGTERM, then on_shutdown()."""
         return spin_nodes([cls], args)
+
+
+class PolledInputs:
+    """Raw subscriptions on a node of their own (`OWNER_inputs`) that no executor spins, taken in
+    batches by take(): a burst of messages costs the owner one wake, not one each (a wake of a
+    process costs here about 0.3 ms of CPU whatever its callback does). The owner reports them
+    in the start handshake as its own (DMRNode.polled_inputs)."""
+
+    def __init__(self, owner: DMRNode):
+        self.node = rclpy.create_node(f"{owner.get_name()}_inputs", context=owner.context, use_global_arguments=False)
+        self.subscriptions: list[tuple[Topic, object]] = []
+        owner._polled.append(self)
+
+    def add(self, topic: Topic, depth: int):
+        subscription = self.node.create_subscription(
+            topic.msg_class, topic.name, _never_called, topic.qos(depth), raw=True, event_callbacks=NO_SUBSCRIPTION_EVENTS
+        )
+        self.subscriptions.append((topic, subscription))
+
+    def take(self) -> list[tuple[dict, Topic, bytes]]:
+        """What came in since the last take: (message info, topic, CDR bytes), topic by topic."""
+        batch = []
+        for topic, subscription in self.subscriptions:
+            # rclpy's own way to take a message (Executor._take_subscription, wait_for_message)
+            while (taken := subscription.handle.take_message(subscription.msg_type, True)) is not None:
+                batch.append((taken[1], topic, taken[0]))
+        return batch
+
+    def destroy(self):
+        self.node.destroy_node()
+
+
+def _never_called(_data):
+    """A polled subscription's callback: nobody spins its node."""
 
 
 EXECUTORS = ("events", "single")
