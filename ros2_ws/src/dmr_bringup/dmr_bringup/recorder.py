@@ -16,8 +16,6 @@ import time
 
 from dmr_common.node import OK, DMRNode, Param, PolledInputs, positive, status
 from dmr_common.topics import CLOCK, TOPICS, WRITER_HISTORY
-from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock
 
 from .bag import BagWriter, qos_yaml
 
@@ -85,7 +83,7 @@ class Recorder(DMRNode):
         batch, self._pending = self._pending[:cut], self._pending[cut:]
         for info, topic, data in batch:
             if topic is CLOCK and self._set_clock is not None:
-                self._set_clock(deserialize_message(data, Clock))
+                self._set_clock(data)
             self._on_message(topic, data, self.get_clock().now().nanoseconds if self._sim_time else info["received_timestamp"])
 
     def _on_message(self, topic, data: bytes, log_time: int):

@@ -168,7 +168,7 @@ class DMRNode(Node):
             set_clock, act = self.clock_setter(), callback
 
             def callback(msg):
-                set_clock(deserialize_message(msg, ClockMsg) if raw else msg)  # before acting: now() is the new time
+                set_clock(msg)  # before acting: now() is the new time
                 act(msg)
 
         subscription = self.create_subscription(
@@ -178,9 +178,9 @@ class DMRNode(Node):
         return subscription
 
     def clock_setter(self) -> Callable:
-        """What sets this node's simulated clock from a rosgraph_msgs Clock, in place of rclpy's
-        TimeSource, whose own /clock reader this removes: for a node that reads /clock itself
-        (subscribe(CLOCK) uses it) or publishes it (dmr_sim). Why: every reader is a delivery
+        """What sets this node's simulated clock from a rosgraph_msgs Clock or its CDR bytes, in
+        place of rclpy's TimeSource, whose own /clock reader this removes: for a node that reads
+        /clock itself (subscribe(CLOCK), the recorder's batches) or publishes it (dmr_sim). Why: every reader is a delivery
         that dmr_sim makes at the start of each lockstep period (a publish took 25-55 us more a
         reader here over UDP), and a node with two readers had its clock and its callback from
         two of them, in either order."""
@@ -188,7 +188,11 @@ class DMRNode(Node):
         if source._clock_sub is not None:
             self.destroy_subscription(source._clock_sub)
             source._clock_sub = None
-        return source.clock_callback
+
+        def set_clock(msg):
+            source.clock_callback(deserialize_message(msg, ClockMsg) if isinstance(msg, bytes) else msg)
+
+        return set_clock
 
     def inputs_matched(self) -> bool:
         """Every subscription has a publisher matched (once true, it stays true). A node that
