@@ -139,8 +139,6 @@ class DMRSim(DMRNode):
         self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
             self.clock_pub = self.publisher(CLOCK)
-            # its own time: no reader of its own /clock (DMRNode.clock_setter)
-            self._set_clock = self.clock_setter() if self.get_parameter("use_sim_time").value else (lambda msg: None)
             self.period = 1.0 / cfg["control_rate_hz"]
             self.tick = 0
             self._publish_clock(0.0)
@@ -225,11 +223,7 @@ class DMRSim(DMRNode):
 
     # ------------------------------------------------------------------ lockstep
     def _publish_clock(self, t):
-        msg = Clock(clock=seconds_to_stamp(t))
-        self.clock_pub.publish(msg)
-        # after the publish, which starts the period for the graph; from the link's thread, as
-        # rclpy's MultiThreadedExecutor sets a clock from any of its threads
-        self._set_clock(msg)
+        self.clock_pub.publish(Clock(clock=seconds_to_stamp(t)))
 
     def _lockstep(self):
         """One period: truth for t_k out, wait for the answer, integrate."""

@@ -180,10 +180,12 @@ class DMRNode(Node):
     def clock_setter(self) -> Callable:
         """What sets this node's simulated clock from a rosgraph_msgs Clock or its CDR bytes, in
         place of rclpy's TimeSource, whose own /clock reader this removes: for a node that reads
-        /clock itself (subscribe(CLOCK), the recorder's batches) or publishes it (dmr_sim). Why: every reader is a delivery
+        /clock itself (subscribe(CLOCK), the recorder's batches). Why: every reader is a delivery
         that dmr_sim makes at the start of each lockstep period (a publish took 25-55 us more a
         reader here over UDP), and a node with two readers had its clock and its callback from
-        two of them, in either order."""
+        two of them, in either order. Call it from the executor's thread, as rclpy's reader
+        does: dmr_sim once set its clock so from its link thread, and a CI run then had a
+        corrupted message in a composed run's bag and a run that diverged (reverted)."""
         source = self._time_source  # rclpy's; no public way to share its reader
         if source._clock_sub is not None:
             self.destroy_subscription(source._clock_sub)

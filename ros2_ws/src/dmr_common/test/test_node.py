@@ -143,7 +143,7 @@ def test_a_sim_time_node_that_reads_clock_has_one_reader_and_its_clock_is_set_be
         assert isinstance(seen[-1][1], bytes if raw else Clock)
         assert [s.topic_name for s in reader.subscriptions].count(CLOCK.name) == 1
         assert [s.topic_name for s in follower.subscriptions].count(CLOCK.name) == 1 and follower.now() == 6.0
-        # a node that publishes /clock (dmr_sim) sets its own clock from what it publishes
+        # a node that takes its clock over has no reader left, and its clock follows what it is given
         set_own = follower.clock_setter()
         set_own(Clock(clock=Time(sec=7)))
         assert CLOCK.name not in [s.topic_name for s in follower.subscriptions] and follower.now() == 7.0
