@@ -281,4 +281,4 @@ def test_hardware_runs_the_filter_with_the_model_mismatch_levers():
     assert all(in_sim[k] == getattr(PFConfig(), k) for k in MODEL_MISMATCH_LEVERS)
     assert in_sim["sigma_position"] == on_robot["sigma_position"]  # the noise model is the scenario's either way
     own = pf(scenario.with_(estimator_params={"bias_walk": 0.0005}), True)
-    assert own["bias_walk"] == 0.0005 and own["pose_likelihood"] is True
+    assert own["bias_walk"] == 0.0005 and own["carry_pose"] is True

@@ -10,7 +10,8 @@ particle, compiled, `_kernels`) or numpy over the particles (the reference; the 
 two equal). `./dmr bench estimator` prints both:
 
 1. Sampling: every particle starts from a draw of the latest mocap pose (Vicon measures the pose
-   well; only the velocities are really uncertain) and its own velocity, and is propagated through (6) and (9)
+   well; only the velocities are really uncertain; with `carry_pose`, from its own pose) and its
+   own velocity, and is propagated through (6) and (9)
    over the sample period with the applied wheel voltages, each particle with its own back-EMF
    (tau = a V - c omega_wheel + b_i), by RK4 in `substeps`, plus process noise on (v1, w1).
    The propagation is DMRModel.propagate_poses, from the drawn poses to the predicted ones (its
@@ -24,7 +25,8 @@ two equal). `./dmr bench estimator` prints both:
 3. Weighting: log-likelihood of the measured velocity theta_k under N(y_i, diag(sigma^2)); with
    `pose_likelihood` also of the leader's new mocap pose under N(pose_i, sigma_pose^2) (beyond
    the paper: pose differences over one period are a far better velocity sensor than delta_k;
-   the leader's kinematics do not depend on the uncertain hitch parameters).
+   the leader's kinematics do not depend on the uncertain hitch parameters); with `carry_pose`
+   of both poses under N(pose_i, Q + R) (`_carry`).
    Log-weights with their maximum subtracted, then normalised.
 4. Estimate: weighted mean of y and its 2x2 covariance.
 5. Resampling: systematic (default), stratified or multinomial; every step (as the paper) or
@@ -32,24 +34,27 @@ two equal). `./dmr bench estimator` prints both:
    `roughening` * spread * I^(-1/2)) against sample impoverishment.
 
 For a robot unlike its model, levers beyond the paper, off by default and on together in
-`MODEL_MISMATCH_LEVERS`: `pose_likelihood` (above) with `pose_model_error`, what the model
-misses of the leader's position over one period (`PFConfig.position_std`); `delay_walk`, each
-particle's share of the period still under the previous command (an actuation delay, inferred
-like the bias); `adapt_rate`, process noise from the velocity innovations beyond their expected
-scatter (covariance matching), so that a filter whose model is wrong widens instead of claiming
-a certainty it does not have; and a faster bias walk (1 mN m per step: a motor gain spread or a
-disturbance torque is a bias the default walk cannot reach in a run). `min_ess` (likelihood
-tempering) is there too but no longer among them: it was the earlier levers' answer to a pose
-likelihood as sharp as the mocap, and it widened the covariance where the model is right (the
-95 % ellipse held the truth 99-100 % of the time on the idealised plant); the model-error term
-keeps the filter honest without it. What they do, per plant and trial over seeds: `./dmr bench
-estimator --accuracy levers 6`, and the table in README ("The velocity estimator"). The trade-off
-left: the faster bias walk is what keeps the harder robot honest on trial 1 (without it 42-65 %)
-and what costs the idealised plant its w there (0.38 without, 0.53 with). Not the default: the
-paper's Algorithm 1 is, and its w on trial 1 of the idealised plant is better; `./dmr launch
-hardware` runs them (dmr_bringup.scenario.pf_config: a real robot is never its model). (In the real-time
-graph they first put the loop on the realistic robot into a ~2 Hz yaw limit cycle: the
-controller's margin against the graph's latency, since widened; README, "The controller".)
+`MODEL_MISMATCH_LEVERS`: `carry_pose`, each particle's pose carried from step to step instead of
+drawn from the mocap pose again (`_carry`: the locally optimal proposal of a pose that walks by Q
+over a period and is measured with noise R; the weight is the pose's likelihood under Q + R, the
+follower's heading included), with the walk Q matched to the pose innovations (`_match_walk`)
+and never below what the model misses (`pose_model_error`, `heading_walk`) nor below a share of
+the mocap's noise (`_walk_floor`); `delay_walk`, each particle's share of the period still under
+the previous command (an actuation delay, inferred like the bias); `adapt_rate`, process noise
+from the velocity innovations beyond their expected scatter (covariance matching), and the walk's
+matching too, so that a filter whose model is wrong widens instead of claiming a certainty it
+does not have; a faster bias walk (1 mN m per step: a motor gain spread or a disturbance torque
+is a bias the default walk cannot reach in a run) and more process noise on v1. Carrying the
+pose is what bounded w on trial 1: from the mocap pose every step, 0.05 rad of heading noise
+teaches the filter little of w (0.59x the measurement, worst of 12 seeds, with the earlier
+levers), carried and filtered 0.47-0.50x, and v 0.13x against 0.21-0.23x. The earlier levers are
+still there: `pose_likelihood` (the leader's new mocap pose in the likelihood, every step from
+the mocap pose again) with `pose_model_error` as what the model misses of its position over one
+period (`PFConfig.position_std`); `min_ess` (likelihood tempering) widened the covariance where
+the model is right. What they do, per plant and trial over seeds: `./dmr bench estimator
+--accuracy levers 12`, and the table in README ("The velocity estimator"). Not the default: the
+paper's Algorithm 1 is; `./dmr launch hardware` runs them (dmr_bringup.scenario.pf_config: a
+real robot is never its model).
 
 Faults of the mocap (beyond the paper; `_gate`, `_repeated`, `_track`): before weighting, each
 body's measured pose is held against the prediction (the innovation gate); a pose outside it (a
@@ -87,11 +92,12 @@ MAX_SUBSTEPS = 100  # RK4 sub-steps of one propagation at most (1 ms at 10 Hz)
 # PFConfig overrides for a robot unlike its model (see the module docstring): `estimator_params`
 # of a scenario, or the estimator node's parameters
 MODEL_MISMATCH_LEVERS = {
-    "pose_likelihood": True,
-    "pose_model_error": 0.006,
+    "carry_pose": True,
+    "pose_model_error": 0.002,
     "adapt_rate": 0.05,
     "delay_walk": 0.02,
     "bias_walk": 0.001,
+    "process_v": 0.006,
 }
 
 
@@ -118,6 +124,10 @@ class PFConfig:
     min_ess: float = 0.0  # temper the likelihood so that the effective sample size stays >= this * I (0: off)
     adapt_rate: float = 0.0  # covariance matching: weight of each step's innovation in the process noise (0: off)
     delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
+    carry_pose: bool = False  # each particle carries its own pose from step to step, weighted by the mocap pose (_carry)
+    heading_walk: float = 0.004  # rad per step: the least random walk of a carried heading (pose_model_error: of a position)
+    position_walk_share: float = 1.0  # ... and at least this share of sigma_position (see _walk_floor)
+    heading_walk_share: float = 0.5  # ... and of sigma_heading
     innovation_gate: bool = True  # reject poses inconsistent with the prediction (a marker swap, a jump)
     gate_sigmas: float = 5.0  # the gate: this many predicted std of the pose innovation ...
     gate_position: float = 0.05  # m ... plus this (model error over one period) ...
@@ -158,6 +168,9 @@ class PFConfig:
             "min_ess",
             "adapt_rate",
             "delay_walk",
+            "heading_walk",
+            "position_walk_share",
+            "heading_walk_share",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
@@ -172,7 +185,7 @@ class PFConfig:
             raise ValueError(f"estimator.reacquire_frames must be an integer >= 2, got {self.reacquire_frames!r}")
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= MAX_SUBSTEPS):
             raise ValueError(f"estimator.substeps must be an integer in 1..{MAX_SUBSTEPS}, got {self.substeps!r}")
-        for name in ("pose_likelihood", "innovation_gate", "converge_first", "compiled"):
+        for name in ("pose_likelihood", "carry_pose", "innovation_gate", "converge_first", "compiled"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"estimator.{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -216,13 +229,13 @@ def systematic_indices(weights, rng, stratified=False):
     return np.searchsorted(cumulative, positions)
 
 
-def _resampled(weights, offsets, z, bias, delay, normals, roughening, scale):
+def _resampled(weights, offsets, z, bias, delay, poses, normals, roughening, scale):
     """ParticleFilter._resample's systematic / stratified path as one loop, meant compiled
     (`_kernels`): the same arithmetic in the same order as systematic_indices (the
     positions (k + offsets[k]) / I against the running sum of the weights, its last entry 1, the
     first entry not below each position: numpy's searchsorted) and the roughening ((roughening *
     spread) * scale * normals), so equal to the numpy path bit for bit. Returns the resampled
-    (z, bias, delay)."""
+    (z, bias, delay, poses); poses (I, 4) with carry_pose, else (I, 0)."""
     n = len(weights)
     cumulative = np.empty(n)
     total = 0.0
@@ -230,7 +243,7 @@ def _resampled(weights, offsets, z, bias, delay, normals, roughening, scale):
         total += weights[i]
         cumulative[i] = total
     cumulative[n - 1] = 1.0
-    new_z, new_bias, new_delay = np.empty_like(z), np.empty_like(bias), np.empty_like(delay)
+    new_z, new_bias, new_delay, new_poses = np.empty_like(z), np.empty_like(bias), np.empty_like(delay), np.empty_like(poses)
     i = 0
     for k in range(n):
         position = (k + offsets[k]) / n
@@ -239,12 +252,14 @@ def _resampled(weights, offsets, z, bias, delay, normals, roughening, scale):
         new_z[k, 0], new_z[k, 1] = z[i, 0], z[i, 1]
         new_bias[k, 0], new_bias[k, 1] = bias[i, 0], bias[i, 1]
         new_delay[k] = delay[i]
+        for j in range(poses.shape[1]):
+            new_poses[k, j] = poses[i, j]
     if roughening > 0:
         for j in range(2):
             factor = roughening * (new_z[:, j].max() - new_z[:, j].min()) * scale
             for k in range(n):
                 new_z[k, j] += factor * normals[k, j]
-    return new_z, new_bias, new_delay
+    return new_z, new_bias, new_delay, new_poses
 
 
 def _prior_moments(propagated, noise_v, noise_w, q_v, q_w, weights, cos_min):
@@ -285,11 +300,11 @@ def _prior_moments(propagated, noise_v, noise_w, q_v, q_w, weights, cos_min):
     return c, good, count, mean, variance
 
 
-def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose, sigma_v, sigma_w, sp, sh):
+def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose, use_follower, sigma_v, sigma_w, sp, sh, sf):
     """ParticleFilter._log_likelihood over the good particles as one loop, meant compiled: the
-    measured (v1, w1) under N(y_i, diag(sigma^2)) and, with use_pose, the leader's pose under
-    N(pose_i, diag(sp^2, sp^2, sh^2)), y_i from z_i and c_i = cos(th1 - th2); -inf for a
-    particle that is not good."""
+    measured (v1, w1) under N(y_i, diag(sigma^2)), with use_pose the leader's pose under
+    N(pose_i, diag(sp^2, sp^2, sh^2)) and with use_follower the follower's heading under
+    N(th2_i, sf^2), y_i from z_i and c_i = cos(th1 - th2); -inf for a particle that is not good."""
     n = len(good)
     loglik = np.empty(n)
     two_pi = 2 * math.pi
@@ -306,6 +321,9 @@ def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose
             dx, dy = propagated[i, 0] - pose[0], propagated[i, 1] - pose[1]
             dth = (propagated[i, 2] - pose[2] + math.pi) % two_pi - math.pi
             value = value - 0.5 * ((dx**2 + dy**2) / sp**2 + dth**2 / sh**2)
+        if use_follower:
+            dth2 = (propagated[i, 3] - pose[3] + math.pi) % two_pi - math.pi
+            value = value - 0.5 * dth2**2 / sf**2
         loglik[i] = value
     return loglik
 
@@ -407,16 +425,14 @@ class ParticleFilter:
 
     def states(self) -> np.ndarray:
         """Particles as the paper's x = [x1, y1, th1, th2, x1', y1', th1', th2'] (I, 8)."""
-        x1, y1, th1, th2 = self._pose
+        n = len(self.z)
+        x1, y1, th1, th2 = (self.poses if self.config.carry_pose else np.broadcast_to(self._pose, (n, 4))).T
         d = th1 - th2
-        c = math.cos(d)
+        c = np.cos(d)
         v = self.z[:, 0] / c
         w = self.z[:, 1]
-        th2d = (v * math.sin(d) - self.params.h1 * w * c) / self.params.h2
-        n = len(v)
-        return np.column_stack(
-            [np.full(n, x1), np.full(n, y1), np.full(n, th1), np.full(n, th2), v * math.cos(th1), v * math.sin(th1), w, th2d]
-        )
+        th2d = (v * np.sin(d) - self.params.h1 * w * c) / self.params.h2
+        return np.column_stack([x1, y1, th1, th2, v * np.cos(th1), v * np.sin(th1), w, th2d])
 
     def _initialise(self, pose, measured):
         cfg = self.config
@@ -427,6 +443,12 @@ class ParticleFilter:
         self.z = np.column_stack([v * math.cos(pose[2] - pose[3]), w])
         self.bias = cfg.bias_init * self.rng.standard_normal((n, 2))
         self.delay_share = self.rng.random(n) if cfg.delay_walk > 0 else np.zeros(n)
+        if cfg.carry_pose:  # the first cloud of poses: the mocap pose and its noise
+            self.poses = np.asarray(pose, dtype=float) + (self.rng.standard_normal((4, n)) * cfg.jitter_scale).T
+            self._walk_var = self._walk_floor()
+            self._pose_innovation_sq = self._walk_var + self._mocap_var()  # as if the model were right
+        else:  # each step starts from the mocap pose: nothing carried
+            self.poses = np.empty((n, 0))
         self._previous_voltage = np.zeros(2)
         self.weights = np.full(n, 1.0 / n)
         self._innovation_sq = np.array([cfg.sigma_v, cfg.sigma_w]) ** 2  # as if the model were right
@@ -514,7 +536,8 @@ class ParticleFilter:
     # ------------------------------------------------------------------ the filter
     def _propagate(self, pose, voltage, dt, normals):
         """(6) + (9) for all particles from `pose` over dt, each from its own draw of the pose
-        (`normals` (4, I), standard normal): returns (I, 6), the predicted pose_i and z_i."""
+        (`normals` (4, I), standard normal) or, with carry_pose, from its own carried pose:
+        returns (I, 6), the predicted pose_i and z_i."""
         cfg, p, m = self.config, self.params, self.model
         lim = p.voltage_limit
         applied = np.array([[min(max(v, -lim), lim)] for v in voltage.tolist()])  # (2, 1): clipped, on floats
@@ -526,7 +549,7 @@ class ParticleFilter:
         drive = p.motor_gain * applied + self.bias.T  # (2, I)
         # each particle starts from its own draw of the (noisy) mocap pose, so that the spread of the
         # predictions carries the pose noise too, the hitch angle's above all
-        jitter = normals * cfg.jitter_scale
+        jitter = (self.poses - pose).T if cfg.carry_pose else normals * cfg.jitter_scale
         # The hitch angle relaxes with time constant h2 / v1: RK4 needs sub-steps well below it.
         v_max = float(np.abs(self.z[:, 0]).max()) / max(abs(math.cos(pose[2] - pose[3])), JACKKNIFE_COS_MIN)
         # h v / h2 <= 1: accurate, well inside RK4 stability. Capped: a particle faster than the cap
@@ -583,17 +606,25 @@ class ParticleFilter:
             self.stats["differentiated"] += 1
         if measured is not None and cfg.adapt_rate > 0:
             self._match_covariance(propagated[good, 4] / c[good], propagated[good, 5], self.weights[good], measured)
-        use_pose = cfg.pose_likelihood and bool(used[0])
-        if cfg.compiled:
+        if cfg.carry_pose:
+            if cfg.adapt_rate > 0:
+                self._match_walk(pose, predicted, spread, used)
+            # a carried pose plus its walk against the mocap's: Q + R on each axis
+            sp, sh, sf = np.sqrt(self._walk_var[[0, 2, 3]] + self._mocap_var()[[0, 2, 3]]).tolist()
+            use_pose, use_follower = bool(used[0]), bool(used[1])
+        else:
             sp, sh = math.sqrt(2) * cfg.position_std, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
+            sf, use_pose, use_follower = sh, cfg.pose_likelihood and bool(used[0]), False
+        if cfg.compiled:
             loglik = _kernels().log_likelihoods(
                 propagated, c, good, new_pose, np.zeros(2) if measured is None else measured, measured is not None, use_pose,
-                cfg.sigma_v, cfg.sigma_w, sp, sh,
+                use_follower, cfg.sigma_v, cfg.sigma_w, sp, sh, sf,
             )  # fmt: skip
         else:
             with np.errstate(all="ignore"):  # lost particles are masked out
                 v, w = propagated[:, 4] / np.where(good, c, 1.0), propagated[:, 5]
-                loglik = np.where(good, self._log_likelihood(propagated[:, :4], new_pose, v, w, measured, use_pose), -np.inf)
+                logw = self._log_likelihood(propagated[:, :4], new_pose, v, w, measured, use_pose, use_follower, sp, sh, sf)
+                loglik = np.where(good, logw, -np.inf)
         if cfg.min_ess > 0:
             loglik = self._tempered(loglik, np.log(np.maximum(self.weights, 1e-300)))
         posterior = _kernels().posterior if cfg.compiled else self._posterior_numpy
@@ -606,6 +637,9 @@ class ParticleFilter:
             self.stats["recovered: weights collapsed"] += 1
             self._initialise(new_pose, measured)
             return used
+        if cfg.carry_pose:  # each particle keeps its own hitch angle, and its pose goes on from the proposal
+            z = np.where(good[:, None], propagated[:, 4:], 0.0)
+            self.poses = np.where(good[:, None], self._carry(propagated[:, :4], new_pose, used, draws[: 4 * n].reshape(n, 4)), new_pose)
         self.z, self.weights, self._mean, self._cov = z, weights, mean, cov
         if ess < cfg.ess_threshold * n or cfg.ess_threshold >= 1.0:
             self._resample()
@@ -749,6 +783,61 @@ class ParticleFilter:
         excess = self._innovation_sq - expected - scatter
         self._extra_q = np.clip((1 - a) * self._extra_q + a * excess, 0.0, None)
 
+    # ------------------------------------------------------------------ carried poses (carry_pose)
+    def _mocap_var(self) -> np.ndarray:
+        """R: the mocap's variance on (x1, y1, th1, th2)."""
+        cfg = self.config
+        return np.array([cfg.sigma_position, cfg.sigma_position, cfg.sigma_heading, cfg.sigma_heading]) ** 2
+
+    def _walk_floor(self) -> np.ndarray:
+        """The least walk Q of a carried pose over one period, per axis: what the model misses
+        (`pose_model_error`, `heading_walk`) and never below a share of the mocap's own noise.
+        Covariance matching (_match_walk) sees Q through innovations of variance spread + Q + R,
+        whose running mean scatters by about half of that (adapt_rate 0.05): a walk much below
+        R is one it cannot tell from noise, and one it must therefore assume. Measured
+        (`./dmr bench estimator --accuracy`): with the position's floor at half of
+        sigma_position the harder robot's trial 1 was overconfident (the 95 % ellipse held the
+        truth 87-88 % of the time, 6 seeds); with the heading's at sigma_heading (12 seeds), trial 1's heading (0.05
+        rad of noise) told the filter too little of w (0.50-0.53x the measurement against
+        0.47-0.49x at half of it), and the idealised plant's trial 3 was too wide (99.6 %)."""
+        cfg = self.config
+        share = np.array([cfg.position_walk_share] * 2 + [cfg.heading_walk_share] * 2)
+        least = np.array([cfg.pose_model_error] * 2 + [cfg.heading_walk] * 2)
+        return np.maximum(least**2, share**2 * self._mocap_var())
+
+    def _match_walk(self, pose, predicted, spread, used):
+        """The carried poses' walk Q from the pose innovations (covariance matching, as
+        _match_covariance for the velocities): where the model is right, the measured pose minus
+        the predicted mean has variance spread + Q + R on each axis; what its running mean shows
+        beyond spread + R is the walk the model needs (a disturbance, a gain spread), never below
+        _walk_floor. x and y share one walk (the innovation's mean square over both)."""
+        a = self.config.adapt_rate
+        seen = np.array([used[0]] * 3 + [used[1]])
+        d = pose - predicted
+        d[2:] = wrap_angle(d[2:])
+        square, spread = d**2, spread.copy()
+        square[:2] = 0.5 * (square[0] + square[1])
+        spread[:2] = 0.5 * (spread[0] + spread[1])
+        self._pose_innovation_sq = np.where(seen, (1 - a) * self._pose_innovation_sq + a * square, self._pose_innovation_sq)
+        excess = self._pose_innovation_sq - spread - self._mocap_var()
+        self._walk_var = np.maximum(self._walk_floor(), (1 - a) * self._walk_var + a * excess)
+
+    def _carry(self, predicted, pose, used, normals):
+        """Each particle's pose for the next step, drawn from the locally optimal proposal of a
+        pose that walks by Q over the period and is measured with noise R: given its predicted
+        pose pi_i and the measured m, N(pi_i + K (m - pi_i), K R) with K = Q / (Q + R), per axis
+        (the weight it gets for m is N(m; pi_i, Q + R): the likelihood's sp, sh, sf in _step).
+        So the pose is filtered from step to step, where Algorithm 1 starts every step from the
+        mocap pose and its noise again: on trial 1 (0.05 rad of heading noise) that noise is what
+        bounded w. An axis not measured this step walks by Q alone. `normals` (I, 4)."""
+        walk, noise = self._walk_var, self._mocap_var()
+        gain = walk / (walk + noise)
+        seen = np.array([used[0]] * 3 + [used[1]])
+        innovation = np.where(seen, pose, predicted) - predicted
+        innovation[:, 2:] = wrap_angle(innovation[:, 2:])
+        std = np.where(seen, np.sqrt(gain * noise), np.sqrt(walk))
+        return predicted + np.where(seen, gain, 0.0) * innovation + std * normals
+
     def _tempered(self, loglik, logprior):
         """loglik * beta, beta in (0, 1] the largest that keeps the effective sample size at
         `min_ess` * I or more. Where the model is wrong the likelihood is sharper than the
@@ -775,17 +864,20 @@ class ParticleFilter:
         self.stats["tempered"] += 1
         return np.where(finite, low * centred, -np.inf)
 
-    def _log_likelihood(self, predicted_pose, pose, v, w, measured, leader_measured=True):
+    def _log_likelihood(self, predicted_pose, pose, v, w, measured, use_pose, use_follower, sp, sh, sf):
+        """_log_likelihoods's numpy reference (the kernel's docstring says what). Without
+        carry_pose the leader's own pose only: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1 hold
+        whatever the hitch parameters are, while th2 would carry the model's error in h1; a
+        carried th2 needs its own measurement, or it drifts with that error unseen."""
         cfg = self.config
         logw = np.zeros(len(v))
         if measured is not None:
             logw = logw - 0.5 * (((measured[0] - v) / cfg.sigma_v) ** 2 + ((measured[1] - w) / cfg.sigma_w) ** 2)
-        if cfg.pose_likelihood and leader_measured:
-            sp, sh = math.sqrt(2) * cfg.position_std, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
-            d = predicted_pose - pose
-            # the leader's own pose only: x1' = v1 cos th1, y1' = v1 sin th1, th1' = w1 hold whatever
-            # the hitch parameters are, while th2 would carry the model's error in h1
+        d = predicted_pose - pose
+        if use_pose:
             logw = logw - 0.5 * ((d[:, 0] ** 2 + d[:, 1] ** 2) / sp**2 + wrap_angle(d[:, 2]) ** 2 / sh**2)
+        if use_follower:
+            logw = logw - 0.5 * wrap_angle(d[:, 3]) ** 2 / sf**2
         return logw
 
     def _estimate_now(self):
@@ -799,9 +891,10 @@ class ParticleFilter:
             # the same draws in the same order as below, the rest in one kernel
             offsets = self.rng.random(n) if cfg.resampler == "stratified" else np.full(n, self.rng.random())
             normals = self.rng.standard_normal(self.z.shape) if cfg.roughening > 0 else np.zeros(self.z.shape)
-            self.z, self.bias, self.delay_share = _kernels().resampled(
-                self.weights, offsets, np.ascontiguousarray(self.z), self.bias, self.delay_share, normals, cfg.roughening, n ** (-0.5)
-            )
+            self.z, self.bias, self.delay_share, self.poses = _kernels().resampled(
+                self.weights, offsets, np.ascontiguousarray(self.z), self.bias, self.delay_share, self.poses, normals, cfg.roughening,
+                n ** (-0.5),
+            )  # fmt: skip
             self.weights = np.full(n, 1.0 / n)
             self.stats["resampled"] += 1
             return
@@ -812,6 +905,7 @@ class ParticleFilter:
         self.z = self.z[idx]
         self.bias = self.bias[idx]
         self.delay_share = self.delay_share[idx]
+        self.poses = self.poses[idx]
         self.weights = np.full(n, 1.0 / n)
         self.stats["resampled"] += 1
         if cfg.roughening > 0:

@@ -118,7 +118,8 @@ def test_the_steps_kernels_are_their_numpy_references_with_lost_particles_in_the
     """The step's kernels (prior moments, log-likelihoods, posterior) against their numpy
     references on a batch where particles diverged (NaN, inf) or reached the jack-knife, with
     and without a measured velocity and the pose likelihood, and with weights that collapse: the
-    same good particles, moments, weights, z and estimate, to rounding; the same underflow."""
+    same good particles, moments, weights, z and estimate, to rounding; the same underflow. The
+    likelihood with the follower's heading too (carry_pose's), and with its own std per axis."""
     from dmr_dynamics.model import JACKKNIFE_COS_MIN
     from dmr_estimator.particle_filter import _kernels
 
@@ -143,13 +144,13 @@ def test_the_steps_kernels_are_their_numpy_references_with_lost_particles_in_the
         np.testing.assert_allclose(p_k[good_k], p_n[good_n], rtol=1e-15)
         np.testing.assert_allclose(np.concatenate([mean_k, spread_k]), np.concatenate([mean_n, spread_n]), rtol=1e-12, atol=1e-18)
         pose = mean_k + rng.normal(0, 0.005, 4)
-        measured, use_measured, use_pose = rng.normal(0.2, 0.1, 2), case % 2 == 0, case % 3 != 2
+        measured, use_measured, use_pose, use_follower = rng.normal(0.2, 0.1, 2), case % 2 == 0, case % 3 != 2, case in (1, 2, 4)
+        sp, sh, sf = 0.004, 0.01, 0.02
         with np.errstate(all="ignore"):
             v, w = p_n[:, 4] / np.where(good_n, c_n, 1.0), p_n[:, 5]
-            pf.config = PFConfig(particles=n, pose_likelihood=use_pose)
-            reference = np.where(good_n, pf._log_likelihood(p_n[:, :4], pose, v, w, measured if use_measured else None), -np.inf)
-        sp, sh = math.sqrt(2) * pf.config.position_std, math.sqrt(2) * pf.config.sigma_heading
-        loglik = kernels.log_likelihoods(p_k, c_k, good_k, pose, measured, use_measured, use_pose, 0.1, 0.3, sp, sh)
+            logw = pf._log_likelihood(p_n[:, :4], pose, v, w, measured if use_measured else None, use_pose, use_follower, sp, sh, sf)
+            reference = np.where(good_n, logw, -np.inf)
+        loglik = kernels.log_likelihoods(p_k, c_k, good_k, pose, measured, use_measured, use_pose, use_follower, 0.1, 0.3, sp, sh, sf)
         np.testing.assert_allclose(loglik, reference, rtol=1e-12)
         c_new = math.cos(pose[2] - pose[3])
         if case == 5:  # every weight underflows: both say so, and the caller recovers
@@ -168,22 +169,24 @@ def test_the_steps_kernels_are_their_numpy_references_with_lost_particles_in_the
 
 def test_the_compiled_resampling_is_the_numpy_one_bit_for_bit():
     """The resampling's kernel against the numpy path, systematic and stratified, with and
-    without roughening, weights from even to nearly degenerate: the same particles, biases and
-    delay shares to the bit, and the random stream left at the same place."""
+    without roughening, weights from even to nearly degenerate, with and without carried poses:
+    the same particles, biases, delay shares and poses to the bit, and the random stream left at
+    the same place."""
     rng = np.random.default_rng(5)
     n = 200
     for resampler in ("systematic", "stratified"):
         for roughening in (0.0, 0.02):
-            for sharpness in (0.0, 1.0, 30.0):
+            for sharpness, carried in ((0.0, 4), (1.0, 0), (30.0, 4)):
                 weights = np.exp(-sharpness * rng.random(n))
-                states = rng.normal(size=(n, 2)), rng.normal(scale=0.005, size=(n, 2)), rng.random(n)
+                states = rng.normal(size=(n, 2)), rng.normal(scale=0.005, size=(n, 2)), rng.random(n), rng.normal(size=(n, carried))
                 results = []
                 for compiled in (True, False):
                     pf = ParticleFilter(config=PFConfig(compiled=compiled, resampler=resampler, roughening=roughening), seed=11)
                     pf.weights = weights / weights.sum()
-                    pf.z, pf.bias, pf.delay_share = (a.copy() for a in states)
+                    pf.z, pf.bias, pf.delay_share, pf.poses = (a.copy() for a in states)
                     pf._resample()
-                    results.append((pf.z, pf.bias, pf.delay_share, pf.weights, pf.rng.random()))
+                    results.append((pf.z, pf.bias, pf.delay_share, pf.poses, pf.weights, pf.rng.random()))
+                assert results[0][3].shape == (n, carried)
                 for ours, theirs in zip(*results):
                     assert np.array_equal(ours, theirs)
                 if sharpness > 1 and roughening == 0:  # a few heavy particles were duplicated
@@ -373,12 +376,58 @@ def test_with_the_levers_the_covariance_is_honest_where_the_model_is_right_and_w
     assert 0.90 <= mean <= 0.99, mean
 
 
+# the levers of sessions 6-15: the leader's pose in the likelihood, every step from the mocap pose again
+POSE_LIKELIHOOD_LEVERS = {"pose_likelihood": True, "pose_model_error": 0.006, "adapt_rate": 0.05, "delay_walk": 0.02, "bias_walk": 0.001}
+
+
+@pytest.mark.parametrize("plant", ["idealised", "realistic"])
+def test_carried_poses_bring_trial_1s_w_within_half_the_measurement(plant):
+    """Trial 1's 0.05 rad of heading noise bounded w while every step started from the mocap
+    pose again (Algorithm 1, and the pose-likelihood levers before carry_pose): with each
+    particle's pose carried and filtered, w is within 0.5x the measurement on every seed, below
+    the pose likelihood's on each, and v is within 0.15x."""
+    ratios = {}
+    for name, levers in (("carried", MODEL_MISMATCH_LEVERS), ("pose likelihood", POSE_LIKELIHOOD_LEVERS)):
+        runs = [_filtered("trial1_sinusoid", ROBOTS[plant], seed, **levers) for seed in (1, 2, 3)]
+        ratios[name] = np.array([[m["estimation_rmse"][k] / m["measurement_rmse"][k] for k in ("v", "w")] for m in runs])
+    carried, before = ratios["carried"], ratios["pose likelihood"]
+    assert carried[:, 1].max() <= 0.5 and (carried[:, 1] < before[:, 1]).all() and carried[:, 0].max() <= 0.15, ratios
+
+
+def test_a_carried_position_walks_at_least_by_the_mocap_noise():
+    """_walk_floor: a walk below the mocap's noise is one covariance matching cannot tell from
+    noise; assumed away (position_walk_share 0: the floor is pose_model_error's 2 mm against
+    trial 1's 4 mm of noise), the harder robot's trial 1 is overconfident."""
+    runs = {
+        share: np.mean(
+            [
+                _filtered("trial1_sinusoid", ROBOTS["harder"], seed, **{**MODEL_MISMATCH_LEVERS, "position_walk_share": share})[
+                    "estimate_consistency"
+                ]["coverage_95"]
+                for seed in (1, 2, 3)
+            ]
+        )
+        for share in (0.0, 1.0)
+    }
+    assert runs[0.0] < 0.88 < runs[1.0], runs
+
+
+def test_with_carried_poses_covariance_matching_keeps_the_harder_robot_honest():
+    """The walk matched to the pose innovations (_match_walk, with the velocities' _match_covariance):
+    without it (adapt_rate 0) the 95 % ellipse holds the harder robot's truth a quarter of the
+    time on trial 2."""
+    off = _filtered("trial2_lane_change", ROBOTS["harder"], **{**MODEL_MISMATCH_LEVERS, "adapt_rate": 0.0})
+    on = _filtered("trial2_lane_change", ROBOTS["harder"], **MODEL_MISMATCH_LEVERS)
+    assert off["estimate_consistency"]["coverage_95"] < 0.5 < 0.9 <= on["estimate_consistency"]["coverage_95"], (off, on)
+
+
 def test_the_pose_likelihood_needs_its_model_error_term():
-    """Without `pose_model_error` the pose likelihood is as sharp as the mocap and takes a
-    period's model error for information: overconfident on the harder robot."""
-    sharp = {**MODEL_MISMATCH_LEVERS, "pose_model_error": 0.0}
+    """Without `pose_model_error` the pose likelihood (from the mocap pose every step, not
+    carried) is as sharp as the mocap and takes a period's model error for information:
+    overconfident on the harder robot."""
+    sharp = {**POSE_LIKELIHOOD_LEVERS, "pose_model_error": 0.0}
     off = _filtered("trial3_waypoints", ROBOTS["harder"], **sharp)["estimate_consistency"]["coverage_95"]
-    on = _filtered("trial3_waypoints", ROBOTS["harder"], **MODEL_MISMATCH_LEVERS)["estimate_consistency"]["coverage_95"]
+    on = _filtered("trial3_waypoints", ROBOTS["harder"], **POSE_LIKELIHOOD_LEVERS)["estimate_consistency"]["coverage_95"]
     assert off < 0.88 < on, (off, on)
     assert PFConfig(sigma_position=0.004, pose_model_error=0.003).position_std == pytest.approx(0.005)
 
