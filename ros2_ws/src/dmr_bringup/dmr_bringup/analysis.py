@@ -175,8 +175,10 @@ def bag_metrics(path, transient=10.0, rec=None, msgs=None) -> dict:
     avoid decoding the bag again."""
     msgs = load(path, METRIC_TOPICS) if msgs is None else msgs
     rec = series(path, msgs) if rec is None else rec
-    has_truth = np.all(np.isfinite(rec["v1"]))
-    has_est = has_truth and np.all(np.isfinite(rec["v_est"])) and np.all(np.isfinite(rec["v_meas"]))
+    # a hardware bag has no truth; a graph's bag may miss one estimate (a period whose message was
+    # late or lost): the estimate's metrics are then over the periods that have one
+    has_truth = bool(np.isfinite(rec["v1"]).any())
+    has_est = has_truth and bool(np.isfinite(rec["v_est"]).any()) and bool(np.isfinite(rec["v_meas"]).any())
     metrics = compute_metrics(
         rec if has_est else {k: v for k, v in rec.items() if k != "v_est"}, transient, "particle_filter" if has_est else "ideal"
     )

@@ -118,6 +118,11 @@ def report(bag, out, transient=10.0) -> dict:
             f"Velocity RMSE: estimate v {est['v']:.4f} m/s, w {est['w']:.4f} rad/s; "
             f"measurement v {mea['v']:.4f} m/s, w {mea['w']:.4f} rad/s."
         )
+    if "estimate_consistency" in metrics:
+        c = metrics["estimate_consistency"]
+        lines.append(
+            f"The estimate's 95 % ellipse holds the truth {100 * c['coverage_95']:.1f} % of the time; NEES {c['nees']:.2f} (2 when honest)."
+        )
     if "link" in metrics:
         link = metrics["link"]
         lines.append(

@@ -194,11 +194,13 @@ def test_report_metrics_equal_simulate_for_the_same_run(tmp_path):
     bag = write_bag(result, tmp_path / "run.mcap")
     out = report(bag, tmp_path / "report", transient=10.0)
     ours, theirs = out["metrics"], result.metrics
-    for key in ("e_rms", "e_rms_steady", "e_ss", "voltage_std", "estimation_rmse", "measurement_rmse"):
+    for key in ("e_rms", "e_rms_steady", "e_ss", "voltage_std", "estimation_rmse", "measurement_rmse", "estimate_consistency"):
         for k, v in theirs[key].items():
             assert ours[key][k] == pytest.approx(v, rel=1e-9, abs=1e-12), (key, k)
     assert ours["saturation_fraction"] == pytest.approx(theirs["saturation_fraction"])
     assert len(out["figures"]) == 6
+    coverage = theirs["estimate_consistency"]["coverage_95"]
+    assert f"ellipse holds the truth {100 * coverage:.1f} % of the time" in (tmp_path / "report" / "report.md").read_text()
 
 
 def test_simulate_bag_decodes_in_foxglove(tmp_path, foxglove_decode):
@@ -282,3 +284,29 @@ def test_hardware_runs_the_filter_with_the_model_mismatch_levers():
     assert in_sim["sigma_position"] == on_robot["sigma_position"]  # the noise model is the scenario's either way
     own = pf(scenario.with_(estimator_params={"bias_walk": 0.0005}), True)
     assert own["bias_walk"] == 0.0005 and own["carry_pose"] is True
+
+
+def test_a_bag_that_misses_one_estimate_still_has_the_estimates_metrics(tmp_path):
+    """A graph's bag may lack an estimate for a period: the first, when the planner's first
+    reference came before the filter's first estimate (in two of thirteen real-time bags of session
+    16). The estimate's metrics then cover the periods that have one, instead of the estimate
+    being left out of the report altogether (as it is for a bag without truth, from hardware)."""
+    from dmr_common import topics as T
+
+    from dmr_bringup.analysis import bag_metrics, write_bag
+    from dmr_bringup.bag import BagWriter, read_messages
+
+    bag = write_bag(run("trial1_sinusoid", duration=14.0), tmp_path / "run.mcap")
+    holed = BagWriter(tmp_path / "holed.mcap")
+    dropped = 0
+    for topic, type_name, data, log_time in read_messages(bag):
+        holed.add_topic(topic, type_name)
+        if topic == T.VELOCITY_ESTIMATE.name and not dropped:
+            dropped += 1
+            continue
+        holed.write(topic, data, log_time)
+    holed.close()
+    full, holed = bag_metrics(bag), bag_metrics(tmp_path / "holed.mcap")
+    assert dropped == 1 and "estimation_rmse" in holed and "estimate_consistency" in holed, holed
+    assert holed["estimation_rmse"] == full["estimation_rmse"]  # the first period is in the transient
+    assert holed["estimate_consistency"] == full["estimate_consistency"]

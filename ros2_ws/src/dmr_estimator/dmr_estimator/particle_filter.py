@@ -44,14 +44,15 @@ the previous command (an actuation delay, inferred like the bias); `adapt_rate`,
 from the velocity innovations beyond their expected scatter (covariance matching), and the walk's
 matching too, so that a filter whose model is wrong widens instead of claiming a certainty it
 does not have; a faster bias walk (1 mN m per step: a motor gain spread or a disturbance torque
-is a bias the default walk cannot reach in a run) and more process noise on v1. Carrying the
+is a bias the default walk cannot reach in a run), more process noise on v1, and `min_ess` at 5 %
+(a carried pose's likelihood is as sharp as Q + R: at a turn the prediction missed, every weight
+but one underflowed and the covariance collapsed, NEES 1.3e5 for a step). Carrying the
 pose is what bounded w on trial 1: from the mocap pose every step, 0.05 rad of heading noise
 teaches the filter little of w (0.59x the measurement, worst of 12 seeds, with the earlier
-levers), carried and filtered 0.47-0.50x, and v 0.13x against 0.21-0.23x. The earlier levers are
+levers), carried and filtered 0.47-0.48x, and v 0.13x against 0.21-0.23x. The earlier levers are
 still there: `pose_likelihood` (the leader's new mocap pose in the likelihood, every step from
 the mocap pose again) with `pose_model_error` as what the model misses of its position over one
-period (`PFConfig.position_std`); `min_ess` (likelihood tempering) widened the covariance where
-the model is right. What they do, per plant and trial over seeds: `./dmr bench estimator
+period (`PFConfig.position_std`). What they do, per plant and trial over seeds: `./dmr bench estimator
 --accuracy levers 12`, and the table in README ("The velocity estimator"). Not the default: the
 paper's Algorithm 1 is; `./dmr launch hardware` runs them (dmr_bringup.scenario.pf_config: a
 real robot is never its model).
@@ -98,6 +99,7 @@ MODEL_MISMATCH_LEVERS = {
     "delay_walk": 0.02,
     "bias_walk": 0.001,
     "process_v": 0.006,
+    "min_ess": 0.05,
 }
 
 

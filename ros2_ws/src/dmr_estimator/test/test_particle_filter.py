@@ -367,11 +367,12 @@ def test_on_a_robot_unlike_its_model_the_levers_make_the_filter_accurate_and_hon
     ],
 )
 def test_with_the_levers_the_covariance_is_honest_where_the_model_is_right_and_where_not(plant, trial):
-    """The 95 % ellipse holds the truth 90-99 % of the time, mean of three seeds (one run's
-    coverage scatters by several per cent): not overconfident on the harder robot nor at the
-    graph's latency, not wider than it must be on the idealised plant (the earlier levers,
-    tempered, held it 100 % there)."""
-    runs = [_filtered(trial, ROBOTS[plant], seed, **MODEL_MISMATCH_LEVERS) for seed in (1, 2, 3)]
+    """The 95 % ellipse holds the truth 90-99 % of the time, mean of twelve seeds (one run's
+    coverage scatters by several per cent, the mean of three by about 2 %, as much as the
+    harder robot's trial 3 has to spare: 90.2 % over twelve): not overconfident on the harder
+    robot nor at the graph's latency, not wider than it must be on the idealised plant (the
+    earlier levers, tempered, held it 100 % there)."""
+    runs = [_filtered(trial, ROBOTS[plant], seed, **MODEL_MISMATCH_LEVERS) for seed in range(1, 13)]
     mean = np.mean([m["estimate_consistency"]["coverage_95"] for m in runs])
     assert 0.90 <= mean <= 0.99, mean
 
@@ -397,19 +398,19 @@ def test_carried_poses_bring_trial_1s_w_within_half_the_measurement(plant):
 def test_a_carried_position_walks_at_least_by_the_mocap_noise():
     """_walk_floor: a walk below the mocap's noise is one covariance matching cannot tell from
     noise; assumed away (position_walk_share 0: the floor is pose_model_error's 2 mm against
-    trial 1's 4 mm of noise), the harder robot's trial 1 is overconfident."""
+    trial 1's 4 mm of noise), the harder robot's trial 1 is overconfident (mean of six seeds)."""
     runs = {
         share: np.mean(
             [
                 _filtered("trial1_sinusoid", ROBOTS["harder"], seed, **{**MODEL_MISMATCH_LEVERS, "position_walk_share": share})[
                     "estimate_consistency"
                 ]["coverage_95"]
-                for seed in (1, 2, 3)
+                for seed in range(1, 7)
             ]
         )
         for share in (0.0, 1.0)
     }
-    assert runs[0.0] < 0.88 < runs[1.0], runs
+    assert runs[0.0] < 0.90 < runs[1.0], runs
 
 
 def test_with_carried_poses_covariance_matching_keeps_the_harder_robot_honest():
@@ -419,6 +420,22 @@ def test_with_carried_poses_covariance_matching_keeps_the_harder_robot_honest():
     off = _filtered("trial2_lane_change", ROBOTS["harder"], **{**MODEL_MISMATCH_LEVERS, "adapt_rate": 0.0})
     on = _filtered("trial2_lane_change", ROBOTS["harder"], **MODEL_MISMATCH_LEVERS)
     assert off["estimate_consistency"]["coverage_95"] < 0.5 < 0.9 <= on["estimate_consistency"]["coverage_95"], (off, on)
+
+
+def test_with_carried_poses_tempering_keeps_a_surprise_from_collapsing_the_cloud():
+    """A carried pose is weighted by a likelihood as sharp as Q + R: at a turn the prediction
+    missed (idealised plant, trial 3, seed 2, t = 17.9 s) every weight but one underflowed and the
+    filter claimed w to 1.3 mrad/s while 0.44 rad/s off (NEES 1.3e5). Tempering to an effective
+    sample size of 5 % (min_ess, among the levers) keeps the cloud: no step's NEES above 100."""
+
+    def worst_nees(**levers):
+        s = simulate(load_scenario("trial3_waypoints").with_(plant={}, estimator_params=levers, duration=40.0, seed=2)).series
+        e = np.stack([s["v1"] - s["v_est"], s["w1"] - s["w_est"]], 1)
+        cov = np.stack([np.stack([s["cov_vv"], s["cov_vw"]], 1), np.stack([s["cov_vw"], s["cov_ww"]], 1)], 1)
+        return float(np.einsum("ni,nij,nj->n", e, np.linalg.inv(cov), e)[s["t"] >= 10.0].max())
+
+    untempered, tempered = worst_nees(**{**MODEL_MISMATCH_LEVERS, "min_ess": 0.0}), worst_nees(**MODEL_MISMATCH_LEVERS)
+    assert tempered < 100 < 1e4 < untempered, (tempered, untempered)
 
 
 def test_the_pose_likelihood_needs_its_model_error_term():
