@@ -799,9 +799,10 @@ class ParticleFilter:
         R is one it cannot tell from noise, and one it must therefore assume. Measured
         (`./dmr bench estimator --accuracy`): with the position's floor at half of
         sigma_position the harder robot's trial 1 was overconfident (the 95 % ellipse held the
-        truth 87-88 % of the time, 6 seeds); with the heading's at sigma_heading (12 seeds), trial 1's heading (0.05
-        rad of noise) told the filter too little of w (0.50-0.53x the measurement against
-        0.47-0.49x at half of it), and the idealised plant's trial 3 was too wide (99.6 %)."""
+        truth 87-88 % of the time, 6 seeds); with the heading's at sigma_heading (12 seeds),
+        trial 1's heading (0.05 rad of noise) told the filter too little of w (0.50-0.53x the
+        measurement against 0.47-0.49x at half of it), and the idealised plant's trial 3 was too
+        wide (99.6 %)."""
         cfg = self.config
         share = np.array([cfg.position_walk_share] * 2 + [cfg.heading_walk_share] * 2)
         least = np.array([cfg.pose_model_error] * 2 + [cfg.heading_walk] * 2)
@@ -814,13 +815,13 @@ class ParticleFilter:
         beyond spread + R is the walk the model needs (a disturbance, a gain spread), never below
         _walk_floor. x and y share one walk (the innovation's mean square over both)."""
         a = self.config.adapt_rate
-        seen = np.array([used[0]] * 3 + [used[1]])
+        accepted = np.array([used[0]] * 3 + [used[1]])  # an unseen or gated-out body tells nothing
         d = pose - predicted
         d[2:] = wrap_angle(d[2:])
         square, spread = d**2, spread.copy()
         square[:2] = 0.5 * (square[0] + square[1])
         spread[:2] = 0.5 * (spread[0] + spread[1])
-        self._pose_innovation_sq = np.where(seen, (1 - a) * self._pose_innovation_sq + a * square, self._pose_innovation_sq)
+        self._pose_innovation_sq = np.where(accepted, (1 - a) * self._pose_innovation_sq + a * square, self._pose_innovation_sq)
         excess = self._pose_innovation_sq - spread - self._mocap_var()
         self._walk_var = np.maximum(self._walk_floor(), (1 - a) * self._walk_var + a * excess)
 
@@ -834,11 +835,11 @@ class ParticleFilter:
         bounded w. An axis not measured this step walks by Q alone. `normals` (I, 4)."""
         walk, noise = self._walk_var, self._mocap_var()
         gain = walk / (walk + noise)
-        seen = np.array([used[0]] * 3 + [used[1]])
-        innovation = np.where(seen, pose, predicted) - predicted
+        accepted = np.array([used[0]] * 3 + [used[1]])
+        innovation = np.where(accepted, pose, predicted) - predicted
         innovation[:, 2:] = wrap_angle(innovation[:, 2:])
-        std = np.where(seen, np.sqrt(gain * noise), np.sqrt(walk))
-        return predicted + np.where(seen, gain, 0.0) * innovation + std * normals
+        std = np.where(accepted, np.sqrt(gain * noise), np.sqrt(walk))
+        return predicted + np.where(accepted, gain, 0.0) * innovation + std * normals
 
     def _tempered(self, loglik, logprior):
         """loglik * beta, beta in (0, 1] the largest that keeps the effective sample size at
