@@ -39,7 +39,7 @@ drawn from the mocap pose again (`_carry`: the locally optimal proposal of a pos
 over a period and is measured with noise R; the weight is the pose's likelihood under Q + R, the
 follower's heading included), with the walk Q matched to the pose innovations (`_match_walk`)
 and never below what the model misses (`pose_model_error`, `heading_walk`) nor below a share of
-the mocap's noise (`_walk_floor`); `delay_walk`, each particle's share of the period still under
+the mocap's noise (`PFConfig.walk_floor`); `delay_walk`, each particle's share of the period still under
 the previous command (an actuation delay, inferred like the bias); `adapt_rate`, process noise
 from the velocity innovations beyond their expected scatter (covariance matching), and the walk's
 matching too, so that a filter whose model is wrong widens instead of claiming a certainty it
@@ -128,7 +128,7 @@ class PFConfig:
     delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
     carry_pose: bool = False  # each particle carries its own pose from step to step, weighted by the mocap pose (_carry)
     heading_walk: float = 0.004  # rad per step: the least random walk of a carried heading (pose_model_error: of a position)
-    position_walk_share: float = 1.0  # ... and at least this share of sigma_position (see _walk_floor)
+    position_walk_share: float = 1.0  # ... and at least this share of sigma_position (see walk_floor)
     heading_walk_share: float = 0.5  # ... and of sigma_heading
     innovation_gate: bool = True  # reject poses inconsistent with the prediction (a marker swap, a jump)
     gate_sigmas: float = 5.0  # the gate: this many predicted std of the pose innovation ...
@@ -207,6 +207,28 @@ class PFConfig:
     def jitter_scale(self) -> np.ndarray:
         """(4, 1): the std of each particle's draw of the mocap pose (x1, y1, th1, th2)."""
         return np.array([[self.position_std], [self.position_std], [self.sigma_heading], [self.sigma_heading]])
+
+    @functools.cached_property
+    def mocap_variance(self) -> np.ndarray:
+        """R (4,): the mocap's variance on (x1, y1, th1, th2)."""
+        return np.array([self.sigma_position, self.sigma_position, self.sigma_heading, self.sigma_heading]) ** 2
+
+    @functools.cached_property
+    def walk_floor(self) -> np.ndarray:
+        """The least walk Q of a carried pose over one period, per axis: what the model misses
+        (`pose_model_error`, `heading_walk`) and never below a share of the mocap's own noise.
+        Covariance matching (ParticleFilter._match_walk) sees Q through innovations of variance
+        spread + Q + R, whose running mean scatters by about half of that (adapt_rate 0.05): a
+        walk much below R is one it cannot tell from noise, and one it must therefore assume. Measured
+        (`./dmr bench estimator --accuracy`): with the position's floor at half of
+        sigma_position the harder robot's trial 1 was overconfident (the 95 % ellipse held the
+        truth 87-88 % of the time, 6 seeds); with the heading's at sigma_heading (12 seeds),
+        trial 1's heading (0.05 rad of noise) told the filter too little of w (0.50-0.53x the
+        measurement against 0.47-0.49x at half of it), and the idealised plant's trial 3 was too
+        wide (99.6 %)."""
+        share = np.array([self.position_walk_share] * 2 + [self.heading_walk_share] * 2)
+        least = np.array([self.pose_model_error] * 2 + [self.heading_walk] * 2)
+        return np.maximum(least**2, share**2 * self.mocap_variance)
 
 
 @dataclass(frozen=True)
@@ -447,8 +469,8 @@ class ParticleFilter:
         self.delay_share = self.rng.random(n) if cfg.delay_walk > 0 else np.zeros(n)
         if cfg.carry_pose:  # the first cloud of poses: the mocap pose and its noise
             self.poses = np.asarray(pose, dtype=float) + (self.rng.standard_normal((4, n)) * cfg.jitter_scale).T
-            self._walk_var = self._walk_floor()
-            self._pose_innovation_sq = self._walk_var + self._mocap_var()  # as if the model were right
+            self._walk_var = self.config.walk_floor.copy()
+            self._pose_innovation_sq = self._walk_var + self.config.mocap_variance  # as if the model were right
         else:  # each step starts from the mocap pose: nothing carried
             self.poses = np.empty((n, 0))
         self._previous_voltage = np.zeros(2)
@@ -612,7 +634,7 @@ class ParticleFilter:
             if cfg.adapt_rate > 0:
                 self._match_walk(pose, predicted, spread, used)
             # a carried pose plus its walk against the mocap's: Q + R on each axis
-            sp, sh, sf = np.sqrt(self._walk_var[[0, 2, 3]] + self._mocap_var()[[0, 2, 3]]).tolist()
+            sp, sh, sf = np.sqrt(self._walk_var[[0, 2, 3]] + self.config.mocap_variance[[0, 2, 3]]).tolist()
             use_pose, use_follower = bool(used[0]), bool(used[1])
         else:
             sp, sh = math.sqrt(2) * cfg.position_std, math.sqrt(2) * cfg.sigma_heading  # two noisy poses
@@ -786,34 +808,12 @@ class ParticleFilter:
         self._extra_q = np.clip((1 - a) * self._extra_q + a * excess, 0.0, None)
 
     # ------------------------------------------------------------------ carried poses (carry_pose)
-    def _mocap_var(self) -> np.ndarray:
-        """R: the mocap's variance on (x1, y1, th1, th2)."""
-        cfg = self.config
-        return np.array([cfg.sigma_position, cfg.sigma_position, cfg.sigma_heading, cfg.sigma_heading]) ** 2
-
-    def _walk_floor(self) -> np.ndarray:
-        """The least walk Q of a carried pose over one period, per axis: what the model misses
-        (`pose_model_error`, `heading_walk`) and never below a share of the mocap's own noise.
-        Covariance matching (_match_walk) sees Q through innovations of variance spread + Q + R,
-        whose running mean scatters by about half of that (adapt_rate 0.05): a walk much below
-        R is one it cannot tell from noise, and one it must therefore assume. Measured
-        (`./dmr bench estimator --accuracy`): with the position's floor at half of
-        sigma_position the harder robot's trial 1 was overconfident (the 95 % ellipse held the
-        truth 87-88 % of the time, 6 seeds); with the heading's at sigma_heading (12 seeds),
-        trial 1's heading (0.05 rad of noise) told the filter too little of w (0.50-0.53x the
-        measurement against 0.47-0.49x at half of it), and the idealised plant's trial 3 was too
-        wide (99.6 %)."""
-        cfg = self.config
-        share = np.array([cfg.position_walk_share] * 2 + [cfg.heading_walk_share] * 2)
-        least = np.array([cfg.pose_model_error] * 2 + [cfg.heading_walk] * 2)
-        return np.maximum(least**2, share**2 * self._mocap_var())
-
     def _match_walk(self, pose, predicted, spread, used):
         """The carried poses' walk Q from the pose innovations (covariance matching, as
         _match_covariance for the velocities): where the model is right, the measured pose minus
         the predicted mean has variance spread + Q + R on each axis; what its running mean shows
         beyond spread + R is the walk the model needs (a disturbance, a gain spread), never below
-        _walk_floor. x and y share one walk (the innovation's mean square over both)."""
+        PFConfig.walk_floor. x and y share one walk (the innovation's mean square over both)."""
         a = self.config.adapt_rate
         accepted = np.array([used[0]] * 3 + [used[1]])  # an unseen or gated-out body tells nothing
         d = pose - predicted
@@ -822,8 +822,8 @@ class ParticleFilter:
         square[:2] = 0.5 * (square[0] + square[1])
         spread[:2] = 0.5 * (spread[0] + spread[1])
         self._pose_innovation_sq = np.where(accepted, (1 - a) * self._pose_innovation_sq + a * square, self._pose_innovation_sq)
-        excess = self._pose_innovation_sq - spread - self._mocap_var()
-        self._walk_var = np.maximum(self._walk_floor(), (1 - a) * self._walk_var + a * excess)
+        excess = self._pose_innovation_sq - spread - self.config.mocap_variance
+        self._walk_var = np.maximum(self.config.walk_floor, (1 - a) * self._walk_var + a * excess)
 
     def _carry(self, predicted, pose, used, normals):
         """Each particle's pose for the next step, drawn from the locally optimal proposal of a
@@ -833,7 +833,7 @@ class ParticleFilter:
         So the pose is filtered from step to step, where Algorithm 1 starts every step from the
         mocap pose and its noise again: on trial 1 (0.05 rad of heading noise) that noise is what
         bounded w. An axis not measured this step walks by Q alone. `normals` (I, 4)."""
-        walk, noise = self._walk_var, self._mocap_var()
+        walk, noise = self._walk_var, self.config.mocap_variance
         gain = walk / (walk + noise)
         accepted = np.array([used[0]] * 3 + [used[1]])
         innovation = np.where(accepted, pose, predicted) - predicted

@@ -15,13 +15,17 @@ TRIALS = ["trial1_sinusoid", "trial2_lane_change", "trial3_waypoints"]
 CASES = ["measurement_noise", "unmodeled_dynamics", "parametric_uncertainty"]
 
 
-def coverage(result, transient=10.0):
+def nees(result, transient=10.0):
+    """Each period's normalised estimation error squared after the transient, e^T P^-1 e."""
     s = result.series
     steady = s["t"] >= transient
     err = np.stack([s["v1"] - s["v_est"], s["w1"] - s["w_est"]], axis=1)[steady]
     cov = np.stack([np.stack([s["cov_vv"], s["cov_vw"]], 1), np.stack([s["cov_vw"], s["cov_ww"]], 1)], 1)[steady]
-    d2 = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
-    return float(np.mean(d2 < 5.991))  # chi-square 95 % with 2 dof
+    return np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
+
+
+def coverage(result, transient=10.0):
+    return float(np.mean(nees(result, transient) < 5.991))  # chi-square 95 % with 2 dof
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -396,7 +400,7 @@ def test_carried_poses_bring_trial_1s_w_within_half_the_measurement(plant):
 
 
 def test_a_carried_position_walks_at_least_by_the_mocap_noise():
-    """_walk_floor: a walk below the mocap's noise is one covariance matching cannot tell from
+    """PFConfig.walk_floor: a walk below the mocap's noise is one covariance matching cannot tell from
     noise; assumed away (position_walk_share 0: the floor is pose_model_error's 2 mm against
     trial 1's 4 mm of noise), the harder robot's trial 1 is overconfident (mean of six seeds)."""
     runs = {
@@ -429,10 +433,9 @@ def test_with_carried_poses_tempering_keeps_a_surprise_from_collapsing_the_cloud
     sample size of 5 % (min_ess, among the levers) keeps the cloud: no step's NEES above 100."""
 
     def worst_nees(**levers):
-        s = simulate(load_scenario("trial3_waypoints").with_(plant={}, estimator_params=levers, duration=40.0, seed=2)).series
-        e = np.stack([s["v1"] - s["v_est"], s["w1"] - s["w_est"]], 1)
-        cov = np.stack([np.stack([s["cov_vv"], s["cov_vw"]], 1), np.stack([s["cov_vw"], s["cov_ww"]], 1)], 1)
-        return float(np.einsum("ni,nij,nj->n", e, np.linalg.inv(cov), e)[s["t"] >= 10.0].max())
+        return float(
+            nees(simulate(load_scenario("trial3_waypoints").with_(plant={}, estimator_params=levers, duration=40.0, seed=2))).max()
+        )
 
     untempered, tempered = worst_nees(**{**MODEL_MISMATCH_LEVERS, "min_ess": 0.0}), worst_nees(**MODEL_MISMATCH_LEVERS)
     assert tempered < 100 < 1e4 < untempered, (tempered, untempered)
