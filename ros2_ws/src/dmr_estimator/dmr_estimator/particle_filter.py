@@ -355,8 +355,9 @@ def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose
 def _posterior(loglik, weights, propagated, c, good, c_new):
     """ParticleFilter._step's weighting and estimate as one loop, meant compiled: the new
     weights (the prior's times the likelihood, from log-weights with their maximum subtracted,
-    normalised), z carried to the new pose (the same (v1, w1) at the new hitch angle: z1 *
-    c_new / c_i; 0 for a particle that is not good), the weighted mean and covariance of y =
+    normalised), z carried to the hitch angle each particle goes on with (the same (v1, w1):
+    z1 * c_new_i / c_i; c_new_i is the new pose's cos(th1 - th2) for all, or with carry_pose the
+    particle's own c_i; 0 for a particle that is not good), the weighted mean and covariance of y =
     (v1, w1) and the effective sample size. Returns (weights, their sum before normalising, z,
     mean, covariance, ESS); where that sum is not finite and positive, z, mean and covariance
     are not computed (every weight underflowed: the caller recovers)."""
@@ -378,11 +379,11 @@ def _posterior(loglik, weights, propagated, c, good, c_new):
         new[i] /= total
         squares += new[i] ** 2
         if good[i]:
-            z[i, 0], z[i, 1] = propagated[i, 4] * (c_new / c[i]), propagated[i, 5]
-        mean[0] += new[i] * (z[i, 0] / c_new)
+            z[i, 0], z[i, 1] = propagated[i, 4] * (c_new[i] / c[i]), propagated[i, 5]
+        mean[0] += new[i] * (z[i, 0] / c_new[i])
         mean[1] += new[i] * z[i, 1]
     for i in range(n):
-        d0, d1 = z[i, 0] / c_new - mean[0], z[i, 1] - mean[1]
+        d0, d1 = z[i, 0] / c_new[i] - mean[0], z[i, 1] - mean[1]
         cov[0, 0] += new[i] * d0 * d0
         cov[0, 1] += new[i] * d0 * d1
         cov[1, 0] += new[i] * d1 * d0
@@ -616,10 +617,11 @@ class ParticleFilter:
         if not seen[0]:
             measured = None  # the leader's twist comes from the same tracker as its pose
         used = seen & self._gate(pose, seen, predicted, spread)
-        new_pose = np.where(np.array([used[0]] * 3 + [used[1]]), pose, predicted)
+        accepted = np.array([used[0]] * 3 + [used[1]])  # per axis of the pose: measured and accepted
+        new_pose = np.where(accepted, pose, predicted)
         if used[1] and abs(math.cos(new_pose[2] - new_pose[3])) < JACKKNIFE_COS_MIN:
             self.stats["gated: pose at jack-knife"] += 1  # a glitch, or a real fold that the ride-through limit will stop
-            used[1], new_pose[3] = False, predicted[3]
+            used[1], accepted[3], new_pose[3] = False, False, predicted[3]
         self._track(t, pose, seen, used, new_pose)
         if self._t == t:  # _track started a new track here
             return seen
@@ -632,7 +634,7 @@ class ParticleFilter:
             self._match_covariance(propagated[good, 4] / c[good], propagated[good, 5], self.weights[good], measured)
         if cfg.carry_pose:
             if cfg.adapt_rate > 0:
-                self._match_walk(pose, predicted, spread, used)
+                self._match_walk(pose, predicted, spread, accepted)
             # a carried pose plus its walk against the mocap's: Q + R on each axis
             sp, sh, sf = np.sqrt(self._walk_var[[0, 2, 3]] + self.config.mocap_variance[[0, 2, 3]]).tolist()
             use_pose, use_follower = bool(used[0]), bool(used[1])
@@ -652,7 +654,9 @@ class ParticleFilter:
         if cfg.min_ess > 0:
             loglik = self._tempered(loglik, np.log(np.maximum(self.weights, 1e-300)))
         posterior = _kernels().posterior if cfg.compiled else self._posterior_numpy
-        weights, total, z, mean, cov, ess = posterior(loglik, self.weights, propagated, c, good, math.cos(new_pose[2] - new_pose[3]))
+        # each particle goes on at its own hitch angle when it carries its pose, else at the new pose's
+        c_new = np.where(good, c, 1.0) if cfg.carry_pose else np.full(n, math.cos(new_pose[2] - new_pose[3]))
+        weights, total, z, mean, cov, ess = posterior(loglik, self.weights, propagated, c, good, c_new)
         for i in (0, 1):
             if used[i]:
                 self._seen_at[i] = t
@@ -661,9 +665,8 @@ class ParticleFilter:
             self.stats["recovered: weights collapsed"] += 1
             self._initialise(new_pose, measured)
             return used
-        if cfg.carry_pose:  # each particle keeps its own hitch angle, and its pose goes on from the proposal
-            z = np.where(good[:, None], propagated[:, 4:], 0.0)
-            self.poses = np.where(good[:, None], self._carry(propagated[:, :4], new_pose, used, draws[: 4 * n].reshape(n, 4)), new_pose)
+        if cfg.carry_pose:  # each particle's pose goes on from the proposal
+            self.poses = np.where(good[:, None], self._carry(propagated[:, :4], new_pose, accepted, draws[: 4 * n].reshape(n, 4)), new_pose)
         self.z, self.weights, self._mean, self._cov = z, weights, mean, cov
         if ess < cfg.ess_threshold * n or cfg.ess_threshold >= 1.0:
             self._resample()
@@ -697,7 +700,7 @@ class ParticleFilter:
         if not np.isfinite(total) or total <= 0:
             return weights, total, None, None, None, 0.0
         weights /= weights.sum()
-        # z is carried to the new pose: the same (v1, w1) at the new hitch angle
+        # z is carried to the hitch angle each particle goes on with: the same (v1, w1)
         z = np.where(good[:, None], propagated[:, 4:], 0.0)
         z[:, 0] *= c_new / np.where(good, c, 1.0)
         mean, cov = _moments(z, weights, c_new)
@@ -808,14 +811,13 @@ class ParticleFilter:
         self._extra_q = np.clip((1 - a) * self._extra_q + a * excess, 0.0, None)
 
     # ------------------------------------------------------------------ carried poses (carry_pose)
-    def _match_walk(self, pose, predicted, spread, used):
+    def _match_walk(self, pose, predicted, spread, accepted):
         """The carried poses' walk Q from the pose innovations (covariance matching, as
         _match_covariance for the velocities): where the model is right, the measured pose minus
         the predicted mean has variance spread + Q + R on each axis; what its running mean shows
         beyond spread + R is the walk the model needs (a disturbance, a gain spread), never below
         PFConfig.walk_floor. x and y share one walk (the innovation's mean square over both)."""
         a = self.config.adapt_rate
-        accepted = np.array([used[0]] * 3 + [used[1]])  # an unseen or gated-out body tells nothing
         d = pose - predicted
         d[2:] = wrap_angle(d[2:])
         square, spread = d**2, spread.copy()
@@ -825,17 +827,16 @@ class ParticleFilter:
         excess = self._pose_innovation_sq - spread - self.config.mocap_variance
         self._walk_var = np.maximum(self.config.walk_floor, (1 - a) * self._walk_var + a * excess)
 
-    def _carry(self, predicted, pose, used, normals):
+    def _carry(self, predicted, pose, accepted, normals):
         """Each particle's pose for the next step, drawn from the locally optimal proposal of a
         pose that walks by Q over the period and is measured with noise R: given its predicted
         pose pi_i and the measured m, N(pi_i + K (m - pi_i), K R) with K = Q / (Q + R), per axis
         (the weight it gets for m is N(m; pi_i, Q + R): the likelihood's sp, sh, sf in _step).
         So the pose is filtered from step to step, where Algorithm 1 starts every step from the
         mocap pose and its noise again: on trial 1 (0.05 rad of heading noise) that noise is what
-        bounded w. An axis not measured this step walks by Q alone. `normals` (I, 4)."""
+        bounded w. An axis not accepted this step (`accepted` (4,)) walks by Q alone. `normals` (I, 4)."""
         walk, noise = self._walk_var, self.config.mocap_variance
         gain = walk / (walk + noise)
-        accepted = np.array([used[0]] * 3 + [used[1]])
         innovation = np.where(accepted, pose, predicted) - predicted
         innovation[:, 2:] = wrap_angle(innovation[:, 2:])
         std = np.where(accepted, np.sqrt(gain * noise), np.sqrt(walk))

@@ -156,7 +156,8 @@ def test_the_steps_kernels_are_their_numpy_references_with_lost_particles_in_the
             reference = np.where(good_n, logw, -np.inf)
         loglik = kernels.log_likelihoods(p_k, c_k, good_k, pose, measured, use_measured, use_pose, use_follower, 0.1, 0.3, sp, sh, sf)
         np.testing.assert_allclose(loglik, reference, rtol=1e-12)
-        c_new = math.cos(pose[2] - pose[3])
+        # the new pose's hitch angle for all, or (carry_pose) each particle's own
+        c_new = np.where(good_k, c_k, 1.0) if case % 2 else np.full(n, math.cos(pose[2] - pose[3]))
         if case == 5:  # every weight underflows: both say so, and the caller recovers
             loglik = np.full(n, -np.inf)
         ours, theirs = (
