@@ -133,6 +133,28 @@ def test_lockstep_logs_each_answer_to_a_clock_at_that_clock(fast_runs):
             assert offsets == {0}, (topic.name, sorted(offsets)[:5])
 
 
+def test_bag_publish_time_is_when_each_node_sent_it(fast_runs):
+    """As rosbag2 writes them: log time is the recorder's clock at reception (simulated time in
+    lockstep), publish time the publisher's send on the host clock (the middleware's source
+    timestamp; it was the log time again). So each period's sends follow the loop, process to
+    process: the truth, the mocap pose, the estimate, the torque, the voltage of the frame."""
+    from rclpy.serialization import deserialize_message
+
+    loop = (TRUTH_LEADER, LEADER_POSE, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE)
+    for _, bag in fast_runs:
+        sent = {t.name: {} for t in loop}
+        started = bag.stat().st_mtime_ns - 600 * 10**9  # the run ended at the bag's last write, minutes after its start at most
+        for topic, _, data, log_time, publish_time in read_messages(bag, [t.name for t in loop], publish_time=True):
+            stamp = deserialize_message(data, TOPICS[topic].msg_class).header.stamp
+            assert log_time < 100 * 10**9 < started < publish_time <= bag.stat().st_mtime_ns, (topic, log_time, publish_time)
+            sent[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, publish_time)
+        periods = sorted(set.intersection(*(set(times) for times in sent.values())))
+        assert len(periods) > 150
+        for period in periods:
+            times = [sent[t.name][period] for t in loop]
+            assert times == sorted(times) and len(set(times)) == len(times), (period, times)
+
+
 def test_bag_opens_with_independent_readers(fast_runs):
     _, bag = fast_runs[0]
     from mcap.reader import make_reader

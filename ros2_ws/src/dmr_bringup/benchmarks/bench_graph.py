@@ -1,10 +1,11 @@
 """The full ROS graph: `./dmr bench graph`.
 
 1. --fast speed: a 60 s scenario in lockstep, as a multiple of real time.
-2. The latency budget per hop, p50 / p90 / p99: in real time, from a pose's stamp to the
-   estimate, the torque and the command frame written to the serial port (each stamped with the
-   pose's stamp; the recorder logs their arrival); in lockstep, the wall time from a period's
-   /clock to each of those, at a probe subscriber.
+2. The latency budget per hop, p50 / p90 / p99, measured where each event happens (the bag's
+   publish time: when the node sent it): in real time, from a pose's stamp to the mocap pose,
+   the estimate, the torque and the voltage (sent right after the command frame was written to
+   the serial port), each stamped with the pose's stamp; in lockstep, the wall time from a
+   period's /clock to each of those.
 3. Recorder drops at the graph's full rate: messages per periodic topic against the periods run.
    Each of 1.-3. three times: one process per node on rclpy's SingleThreadedExecutor (the
    baseline, DMR_EXECUTOR=single), the same on the EventsExecutor (the default), and every node
@@ -181,22 +182,35 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     expected = 601
     drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
+    sent = send_times(bag, [CLOCK.name, *HOPS])
+    clock = sent.pop(CLOCK.name)
+    stamps = sorted(clock)[5:-5]  # the start and the end are not the run's pace
+    print("lockstep, wall time from a period's /clock to each event (sent by its node, the bag's publish time):")
+    print_hops({s: clock[s] for s in stamps}, sent)
+    period = np.diff([clock[s] for s in stamps]) * 1e3
+    print(f"  period: p50 {np.percentile(period, 50):.1f} ms, p90 {np.percentile(period, 90):.1f} ms")
 
     wall, bag, *_ = launch(Path(tmp) / "rt", "--duration", "20", *extra, env=env)
-    arrivals = {t: {} for t in HOPS}
-    for topic, _, data, log_time in read_messages(bag, topics=HOPS):
-        stamp = deserialize_message(data, TOPICS[topic].msg_class).header.stamp
-        arrivals[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, log_time * 1e-9)
-    origin = {s: s * 1e-9 for s in arrivals[LEADER_POSE.name]}
-    print("real time, latency budget per hop (the stamp of the mocap pose -> arrival at the recorder, which adds one DDS hop):")
-    print_hops(origin, arrivals)
-
-    print("lockstep, wall time per period (-> arrival at a probe subscriber after the period's /clock):")
-    lockstep_hops(extra, env)
+    sent = send_times(bag, HOPS)
+    print("real time, latency budget per hop, from the mocap pose's stamp to each event (sent by its node):")
+    print_hops({s: s * 1e-9 for s in sent[LEADER_POSE.name]}, sent)
     return fast_wall
 
 
 HOPS = [LEADER_POSE.name, VELOCITY_ESTIMATE.name, WHEEL_TORQUE.name, WHEEL_VOLTAGE.name]  # along the loop
+
+
+def send_times(bag, topics) -> dict:
+    """{topic: {stamp ns: when its node sent it, s}}: each message's publish time (the publisher's
+    send, on the host clock, as the recorder writes it) by the stamp it carries (the period's
+    pose stamp, carried along the loop; /clock's own time). The first message of a stamp: the
+    voltage of a frame the bridge wrote, not a keepalive's."""
+    out = {t: {} for t in topics}
+    for topic, _, data, _, publish_time in read_messages(bag, topics=topics, publish_time=True):
+        msg = deserialize_message(data, TOPICS[topic].msg_class)
+        stamp = msg.clock if topic == CLOCK.name else msg.header.stamp
+        out[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, publish_time * 1e-9)
+    return out
 
 
 def print_hops(origin: dict, arrivals: dict):
@@ -209,39 +223,6 @@ def print_hops(origin: dict, arrivals: dict):
         p = lambda x: " / ".join(f"{np.percentile(x, q):5.1f}" for q in (50, 90, 99))  # noqa: E731
         print(f"  {topic:28s} n {len(common):4d}  since origin p50/p90/p99 {p(total)} ms   this hop {p(hop)} ms")
         previous = topic
-
-
-def lockstep_hops(extra=(), env=None):
-    import rclpy
-
-    from dmr_bringup.supervisor import ros_environment
-
-    ros_environment(96)
-    rclpy.init()
-    node = rclpy.create_node("dmr_bench_hops")
-    arrivals = {t: {} for t in [CLOCK.name, *HOPS]}
-
-    def on(topic):
-        def record(msg):
-            stamp = msg.clock if topic == CLOCK.name else msg.header.stamp
-            arrivals[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, time.monotonic())
-
-        return record
-
-    for topic in arrivals:
-        node.create_subscription(TOPICS[topic].msg_class, topic, on(topic), TOPICS[topic].qos(100))
-    cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--fast", "--duration", "30", "--no-view", "--no-record",
-           "--domain-id", "96", *extra]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, **(env or {})})
-    while proc.poll() is None:
-        rclpy.spin_once(node, timeout_sec=0.01)
-    node.destroy_node()
-    rclpy.try_shutdown()
-    clock = arrivals.pop(CLOCK.name)
-    stamps = sorted(clock)[5:-5]
-    period = np.diff([clock[s] for s in stamps]) * 1e3
-    print_hops({s: clock[s] for s in stamps}, arrivals)
-    print(f"  period: p50 {np.percentile(period, 50):.1f} ms, p90 {np.percentile(period, 90):.1f} ms")
 
 
 if __name__ == "__main__":

@@ -209,13 +209,17 @@ def read_metadata(path, name: str) -> dict | None:
     return None
 
 
-def read_messages(path, topics=None):
-    """(topic, schema name, CDR bytes, log_time ns) for every message, in log-time order.
+def read_messages(path, topics=None, publish_time=False):
+    """(topic, schema name, CDR bytes, log_time ns) for every message, in log-time order, and
+    with `publish_time` its publish time (ns, when its publisher sent it) last.
     A bag without a summary (a crash) is read as a stream."""
     with open(path, "rb") as f:
         reader = _reader(f, path)
         try:
             for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
-                yield channel.topic, schema.name, message.data, message.log_time
+                if publish_time:
+                    yield channel.topic, schema.name, message.data, message.log_time, message.publish_time
+                else:
+                    yield channel.topic, schema.name, message.data, message.log_time
         except Exception as exc:
             raise ValueError(f"{path}: not a complete MCAP file ({exc}); try `./dmr bag recover {path}`") from exc

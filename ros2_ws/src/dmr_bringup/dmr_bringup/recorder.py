@@ -2,8 +2,9 @@
 
 Small zstd chunks and a flush every `flush_period` seconds: a recorder killed with SIGKILL
 leaves a file readable up to the last flush, and `./dmr bag recover FILE` rewrites it into a
-complete, indexed MCAP. Log and publish time are the recorder's clock at reception (simulated
-time when use_sim_time is on). What came in is taken in batches, every `poll_period` of wall time
+complete, indexed MCAP. Log time is the recorder's clock at reception (simulated time when
+use_sim_time is on); publish time is when the publisher sent it, on the host's clock (the
+middleware's source timestamp), as rosbag2 writes them. What came in is taken in batches, every `poll_period` of wall time
 (dmr_common.node.PolledInputs: one wake of the process a batch, where it had one a message, 13 a
 lockstep period), each message at its place in the batch by the time it was sent; /clock is in
 the batch too and sets the clock where it was sent, so that a message is logged at the newest
@@ -84,14 +85,15 @@ class Recorder(DMRNode):
         for info, topic, data in batch:
             if topic is CLOCK and self._set_clock is not None:
                 self._set_clock(data)
-            self._on_message(topic, data, self.get_clock().now().nanoseconds if self._sim_time else info["received_timestamp"])
+            log_time = self.get_clock().now().nanoseconds if self._sim_time else info["received_timestamp"]
+            self._on_message(topic, data, log_time, info["source_timestamp"] or log_time)
 
-    def _on_message(self, topic, data: bytes, log_time: int):
+    def _on_message(self, topic, data: bytes, log_time: int, publish_time: int):
         if topic.name not in self.counts:
             offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic.name)]
             self.bag.add_topic(topic.name, topic.type, qos_yaml(offered))
             self.counts[topic.name] = 0
-        self.bag.write(topic.name, data, log_time)
+        self.bag.write(topic.name, data, log_time, publish_time)
         self.counts[topic.name] += 1
 
     def diagnostics(self):
