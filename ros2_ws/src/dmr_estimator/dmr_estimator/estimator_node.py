@@ -62,6 +62,8 @@ class EstimatorNode(DMRNode):
         cfg = self.cfg
         params = self.declare_section("model", DMRParams)
         self.filter = ParticleFilter(params, self.declare_section("pf", PFConfig), seed=cfg["seed"])
+        if warning := self.filter.config.calibration_warning():
+            self.get_logger().warn(warning)
         if self.filter.config.compiled:
             # numba's import and the kernels' load from their cache (the model's and the filter's
             # step, ~1.5 s here), while Fast DDS discovers the participant, before the

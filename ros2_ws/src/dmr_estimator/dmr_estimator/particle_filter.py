@@ -92,6 +92,7 @@ RESAMPLERS = ("systematic", "stratified", "multinomial")
 MAX_SUBSTEPS = 100  # RK4 sub-steps of one propagation at most (1 ms at 10 Hz)
 # PFConfig overrides for a robot unlike its model (see the module docstring): `estimator_params`
 # of a scenario, or the estimator node's parameters
+LEVERS_PARTICLES = 200  # the particle count MODEL_MISMATCH_LEVERS are calibrated at (PFConfig.calibration_warning)
 MODEL_MISMATCH_LEVERS = {
     "carry_pose": True,
     "pose_model_error": 0.002,
@@ -229,6 +230,20 @@ class PFConfig:
         share = np.array([self.position_walk_share] * 2 + [self.heading_walk_share] * 2)
         least = np.array([self.pose_model_error] * 2 + [self.heading_walk] * 2)
         return np.maximum(least**2, share**2 * self.mocap_variance)
+
+    def calibration_warning(self) -> str:
+        """Why the covariance may claim more than it knows, or '': carried poses with fewer
+        particles than MODEL_MISMATCH_LEVERS were calibrated at. Sample impoverishment narrows the
+        cloud, and the levers' walks and noises are set to widen it back at LEVERS_PARTICLES:
+        with the levers at 100 particles the 95 % ellipse held the truth 78-80 % of the time on
+        the harder robot (trials 1 and 3, 12 seeds; 86-88 % at 150; 90-92 % at 200). More
+        particles err the other way (at 300, 99.8 % on trial 2: wide, never overconfident)."""
+        if self.carry_pose and self.particles < LEVERS_PARTICLES:
+            return (
+                f"pf.particles {self.particles} with carry_pose: its walks are calibrated at {LEVERS_PARTICLES} particles; "
+                "fewer make the published covariance overconfident on a robot unlike its model"
+            )
+        return ""
 
 
 @dataclass(frozen=True)

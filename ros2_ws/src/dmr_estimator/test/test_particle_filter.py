@@ -9,7 +9,7 @@ from dmr_bringup.closed_loop import simulate
 from dmr_bringup.scenario import LINKED_ROBOT, ROBOTS, load_scenario
 from dmr_dynamics.model import DMRParams
 from dmr_dynamics.plant import Plant
-from dmr_estimator.particle_filter import MODEL_MISMATCH_LEVERS, RESAMPLERS, ParticleFilter, PFConfig
+from dmr_estimator.particle_filter import LEVERS_PARTICLES, MODEL_MISMATCH_LEVERS, RESAMPLERS, ParticleFilter, PFConfig
 
 TRIALS = ["trial1_sinusoid", "trial2_lane_change", "trial3_waypoints"]
 CASES = ["measurement_noise", "unmodeled_dynamics", "parametric_uncertainty"]
@@ -425,6 +425,19 @@ def test_with_carried_poses_covariance_matching_keeps_the_harder_robot_honest():
     off = _filtered("trial2_lane_change", ROBOTS["harder"], **{**MODEL_MISMATCH_LEVERS, "adapt_rate": 0.0})
     on = _filtered("trial2_lane_change", ROBOTS["harder"], **MODEL_MISMATCH_LEVERS)
     assert off["estimate_consistency"]["coverage_95"] < 0.5 < 0.9 <= on["estimate_consistency"]["coverage_95"], (off, on)
+
+
+def test_carried_poses_with_fewer_particles_than_calibrated_are_overconfident_and_say_so():
+    """The levers' walks are calibrated at LEVERS_PARTICLES: with half as many the harder robot's
+    trial 1 is overconfident (mean of six seeds; 0.92 at 200 over twelve), which is what the
+    estimator node's start-up warning (PFConfig.calibration_warning) tells whoever lowers
+    `pf.particles`; at the calibrated count, more, or without carried poses it says nothing."""
+    few = {**MODEL_MISMATCH_LEVERS, "particles": LEVERS_PARTICLES // 2}
+    runs = [_filtered("trial1_sinusoid", ROBOTS["harder"], seed, **few)["estimate_consistency"]["coverage_95"] for seed in range(1, 7)]
+    assert np.mean(runs) < 0.85, runs
+    assert "pf.particles 100" in PFConfig(**few).calibration_warning()
+    quiet = [MODEL_MISMATCH_LEVERS, {**MODEL_MISMATCH_LEVERS, "particles": 300}, {"particles": 50}]
+    assert not any(PFConfig(**c).calibration_warning() for c in quiet)
 
 
 def test_with_carried_poses_tempering_keeps_a_surprise_from_collapsing_the_cloud():
