@@ -406,6 +406,52 @@ def _posterior(loglik, weights, propagated, c, good, c_new):
     return new, total, z, mean, cov, 1.0 / squares
 
 
+def _matched_walk(pose, predicted, spread, accepted, innovation_sq, walk_var, mocap_variance, floor, a):
+    """ParticleFilter._match_walk as one loop, meant compiled (the numpy method is the
+    reference): the running mean of the pose innovations' squares on the accepted axes
+    (`innovation_sq`, x and y sharing theirs) and the walk from what it shows beyond spread + R,
+    never below `floor`, both updated in place."""
+    two_pi = 2 * math.pi
+    square, share = np.empty(4), np.empty(4)
+    for j in range(4):
+        d = pose[j] - predicted[j]
+        if j >= 2:
+            d = (d + math.pi) % two_pi - math.pi
+        square[j], share[j] = d * d, spread[j]
+    square[0] = square[1] = 0.5 * (square[0] + square[1])
+    share[0] = share[1] = 0.5 * (spread[0] + spread[1])
+    for j in range(4):
+        if accepted[j]:
+            innovation_sq[j] = (1 - a) * innovation_sq[j] + a * square[j]
+        walk_var[j] = max(floor[j], (1 - a) * walk_var[j] + a * (innovation_sq[j] - share[j] - mocap_variance[j]))
+
+
+def _carried(propagated, good, pose, accepted, walk, noise, normals):
+    """ParticleFilter._carry over the particles as one loop, meant compiled (the numpy method
+    is the reference): each good particle's next pose from the proposal N(pi_i + K (m - pi_i),
+    K R) on the accepted axes, pi_i + sqrt(Q) * normal on the others; a particle that is not
+    good goes on from the new pose `pose`. Returns (I, 4)."""
+    n = len(good)
+    two_pi = 2 * math.pi
+    gain, std = np.empty(4), np.empty(4)
+    for j in range(4):
+        k = walk[j] / (walk[j] + noise[j])
+        gain[j] = k if accepted[j] else 0.0
+        std[j] = math.sqrt(k * noise[j]) if accepted[j] else math.sqrt(walk[j])
+    out = np.empty((n, 4))
+    for i in range(n):
+        for j in range(4):
+            if not good[i]:
+                out[i, j] = pose[j]
+                continue
+            p = propagated[i, j]
+            innovation = (pose[j] if accepted[j] else p) - p
+            if j >= 2:
+                innovation = (innovation + math.pi) % two_pi - math.pi
+            out[i, j] = p + gain[j] * innovation + std[j] * normals[i, j]
+    return out
+
+
 def _moments(z, weights, c):
     """Step 4 in numpy: the weighted mean and covariance of y = (v1, w1) = (z1 / c, z2)."""
     y = np.column_stack([z[:, 0] / c, z[:, 1]])
@@ -424,7 +470,12 @@ def _kernels() -> types.SimpleNamespace:
         return numba.njit(cache=True, error_model="numpy")(fn)
 
     return types.SimpleNamespace(
-        resampled=jit(_resampled), prior_moments=jit(_prior_moments), log_likelihoods=jit(_log_likelihoods), posterior=jit(_posterior)
+        resampled=jit(_resampled),
+        prior_moments=jit(_prior_moments),
+        log_likelihoods=jit(_log_likelihoods),
+        posterior=jit(_posterior),
+        matched_walk=jit(_matched_walk),
+        carried=jit(_carried),
     )
 
 
@@ -433,9 +484,10 @@ def warm():
     from dmr_dynamics.model import warm as warm_model
 
     warm_model()
-    pf = ParticleFilter(config=PFConfig(particles=2))
-    for t in (0.0, 0.1):  # a first pose, then one step: every kernel is called once
-        pf.update(t, (0.0, 0.0, 0.0, 0.0), (1.0, 1.0), (0.1, 0.0))
+    for config in (PFConfig(particles=2), PFConfig(particles=2, **MODEL_MISMATCH_LEVERS)):  # the carried poses' kernels too
+        pf = ParticleFilter(config=config)
+        for t in (0.0, 0.1):  # a first pose, then one step: every kernel is called once
+            pf.update(t, (0.0, 0.0, 0.0, 0.0), (1.0, 1.0), (0.1, 0.0))
 
 
 class ParticleFilter:
@@ -648,7 +700,12 @@ class ParticleFilter:
         if measured is not None and cfg.adapt_rate > 0:
             self._match_covariance(propagated[good, 4] / c[good], propagated[good, 5], self.weights[good], measured)
         if cfg.carry_pose:
-            if cfg.adapt_rate > 0:
+            if cfg.adapt_rate > 0 and cfg.compiled:
+                floor, a = cfg.walk_floor, cfg.adapt_rate
+                _kernels().matched_walk(
+                    pose, predicted, spread, accepted, self._pose_innovation_sq, self._walk_var, cfg.mocap_variance, floor, a
+                )
+            elif cfg.adapt_rate > 0:
                 self._match_walk(pose, predicted, spread, accepted)
             # a carried pose plus its walk against the mocap's: Q + R on each axis
             sp, sh, sf = np.sqrt(self._walk_var[[0, 2, 3]] + self.config.mocap_variance[[0, 2, 3]]).tolist()
@@ -681,7 +738,11 @@ class ParticleFilter:
             self._initialise(new_pose, measured)
             return used
         if cfg.carry_pose:  # each particle's pose goes on from the proposal
-            self.poses = np.where(good[:, None], self._carry(propagated[:, :4], new_pose, accepted, draws[: 4 * n].reshape(n, 4)), new_pose)
+            normals = draws[: 4 * n].reshape(n, 4)
+            if cfg.compiled:
+                self.poses = _kernels().carried(propagated, good, new_pose, accepted, self._walk_var, cfg.mocap_variance, normals)
+            else:
+                self.poses = np.where(good[:, None], self._carry(propagated[:, :4], new_pose, accepted, normals), new_pose)
         self.z, self.weights, self._mean, self._cov = z, weights, mean, cov
         if ess < cfg.ess_threshold * n or cfg.ess_threshold >= 1.0:
             self._resample()

@@ -172,6 +172,42 @@ def test_the_steps_kernels_are_their_numpy_references_with_lost_particles_in_the
         assert ours[2][3].tolist() == [0.0, 0.0] and ours[0][3] == 0.0  # a lost particle: no weight, z zeroed
 
 
+def test_the_carried_poses_kernels_are_their_numpy_references():
+    """carry_pose's kernels (the walk's matching, the proposal) against ParticleFilter._match_walk
+    and _carry on a batch with lost particles, headings across the wrap, each body accepted or
+    not: the same innovation means and walks, the same next poses (a lost particle's from the new
+    pose), to rounding."""
+    from dmr_estimator.particle_filter import _kernels
+
+    rng = np.random.default_rng(8)
+    n = 60
+    kernels, pf = _kernels(), ParticleFilter(config=PFConfig(particles=n, **MODEL_MISMATCH_LEVERS))
+    cfg = pf.config
+    for accepted in ([True] * 4, [True, True, True, False], [False, False, False, True], [False] * 4):
+        accepted = np.array(accepted)
+        propagated = np.column_stack([rng.normal(0, 0.01, (n, 2)), rng.normal(math.pi - 0.01, 0.02, (n, 2)), rng.normal(0, 0.1, (n, 2))])
+        good = rng.random(n) > 0.1
+        propagated[~good, 0] = np.nan
+        propagated[::2, 2:4] -= 2 * math.pi  # a turn more or less: the innovation wraps
+        predicted, spread = propagated[good, :4].mean(axis=0), propagated[good, :4].var(axis=0)
+        pose = predicted + rng.normal(0, 0.004, 4)
+        pose[~accepted] = np.nan  # an unseen body: its pose is not measured
+        new_pose = np.where(accepted, pose, predicted)
+        walk, innovation_sq = cfg.walk_floor * rng.uniform(1, 3, 4), cfg.mocap_variance * 2.0
+        ours = walk.copy(), innovation_sq.copy()
+        kernels.matched_walk(pose, predicted, spread, accepted, ours[1], ours[0], cfg.mocap_variance, cfg.walk_floor, cfg.adapt_rate)
+        pf._walk_var, pf._pose_innovation_sq = walk.copy(), innovation_sq.copy()
+        pf._match_walk(pose, predicted, spread, accepted)
+        np.testing.assert_allclose(np.concatenate(ours), np.concatenate([pf._walk_var, pf._pose_innovation_sq]), rtol=1e-13)
+        assert np.isfinite(pf._walk_var).all() and (pf._walk_var >= cfg.walk_floor).all()
+        normals = rng.standard_normal((n, 4))
+        carried = kernels.carried(propagated, good, new_pose, accepted, pf._walk_var, cfg.mocap_variance, normals)
+        with np.errstate(invalid="ignore"):
+            reference = np.where(good[:, None], pf._carry(propagated[:, :4], new_pose, accepted, normals), new_pose)
+        np.testing.assert_allclose(carried, reference, rtol=1e-13, atol=1e-15)
+        assert np.isfinite(carried).all() and (carried[~good] == new_pose).all()
+
+
 def test_the_compiled_resampling_is_the_numpy_one_bit_for_bit():
     """The resampling's kernel against the numpy path, systematic and stratified, with and
     without roughening, weights from even to nearly degenerate, with and without carried poses:
