@@ -39,8 +39,10 @@ def replay(bag, *args):
 
 
 def collect(ros, proc, topic="/vrpn_mocap/leader/pose", msg_type=PoseStamped, timeout=30, stderr=None):
+    # each message with its send time (the DDS source timestamp, s): the replay's timing, not this
+    # subscriber's wake-ups, which on a loaded host were late by up to 30 ms
     arrivals = []
-    sub = ros.create_subscription(msg_type, topic, lambda m: arrivals.append((time.monotonic(), m)), 50)
+    sub = ros.create_subscription(msg_type, topic, lambda m, info: arrivals.append((info["source_timestamp"] * 1e-9, m)), 50)
     deadline = time.monotonic() + timeout
     while proc.poll() is None and time.monotonic() < deadline:
         rclpy.spin_once(ros, timeout_sec=0.005)
