@@ -346,7 +346,6 @@ def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose
     N(th2_i, sf^2), y_i from z_i and c_i = cos(th1 - th2); -inf for a particle that is not good."""
     n = len(good)
     loglik = np.empty(n)
-    two_pi = 2 * math.pi
     for i in range(n):
         if not good[i]:
             loglik[i] = -math.inf
@@ -358,10 +357,10 @@ def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose
             )
         if use_pose:
             dx, dy = propagated[i, 0] - pose[0], propagated[i, 1] - pose[1]
-            dth = (propagated[i, 2] - pose[2] + math.pi) % two_pi - math.pi
+            dth = wrap_angle(propagated[i, 2] - pose[2])
             value = value - 0.5 * ((dx**2 + dy**2) / sp**2 + dth**2 / sh**2)
         if use_follower:
-            dth2 = (propagated[i, 3] - pose[3] + math.pi) % two_pi - math.pi
+            dth2 = wrap_angle(propagated[i, 3] - pose[3])
             value = value - 0.5 * dth2**2 / sf**2
         loglik[i] = value
     return loglik
@@ -411,12 +410,11 @@ def _matched_walk(pose, predicted, spread, accepted, innovation_sq, walk_var, mo
     reference): the running mean of the pose innovations' squares on the accepted axes
     (`innovation_sq`, x and y sharing theirs) and the walk from what it shows beyond spread + R,
     never below `floor`, both updated in place."""
-    two_pi = 2 * math.pi
     square, share = np.empty(4), np.empty(4)
     for j in range(4):
         d = pose[j] - predicted[j]
         if j >= 2:
-            d = (d + math.pi) % two_pi - math.pi
+            d = wrap_angle(d)
         square[j], share[j] = d * d, spread[j]
     square[0] = square[1] = 0.5 * (square[0] + square[1])
     share[0] = share[1] = 0.5 * (spread[0] + spread[1])
@@ -432,7 +430,6 @@ def _carried(propagated, good, pose, accepted, walk, noise, normals):
     K R) on the accepted axes, pi_i + sqrt(Q) * normal on the others; a particle that is not
     good goes on from the new pose `pose`. Returns (I, 4)."""
     n = len(good)
-    two_pi = 2 * math.pi
     gain, std = np.empty(4), np.empty(4)
     for j in range(4):
         k = walk[j] / (walk[j] + noise[j])
@@ -447,7 +444,7 @@ def _carried(propagated, good, pose, accepted, walk, noise, normals):
             p = propagated[i, j]
             innovation = (pose[j] if accepted[j] else p) - p
             if j >= 2:
-                innovation = (innovation + math.pi) % two_pi - math.pi
+                innovation = wrap_angle(innovation)
             out[i, j] = p + gain[j] * innovation + std[j] * normals[i, j]
     return out
 
@@ -465,6 +462,9 @@ def _kernels() -> types.SimpleNamespace:
     """The loops above compiled by numba (cache=True: `warm` compiles them at install, beside
     this file); float64 without fast-math, error_model numpy (a division by zero gives inf)."""
     import numba
+    from numba.extending import register_jitable
+
+    register_jitable(wrap_angle)  # the model's own, called from the kernels: one formula for both paths
 
     def jit(fn):
         return numba.njit(cache=True, error_model="numpy")(fn)
