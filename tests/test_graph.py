@@ -209,10 +209,12 @@ def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
         last[topic] = times[times > times[-1] - 4.0]
     rates = {topic: (len(times) - 1) / (times[-1] - times[0]) for topic, times in last.items()}
     assert all(9.5 <= r <= 10.5 for r in rates.values()), rates  # not 5 (the estimator on every other pose)
-    # the mocap's frames on a 10 Hz schedule: timing each period from the frame it took made about
-    # half the intervals 0.11 s (9.2 Hz); a stall of the loaded machine may stretch one or two
-    late = np.mean(np.diff(last["/vrpn_mocap/leader/pose"]) > 0.105)
-    assert late < 0.1, late
+    # the mocap's frames on a 10 Hz schedule: timing each period from the frame it took made every
+    # interval a period or more (about half 0.11 s: 9.2 Hz). On the schedule a late frame's long
+    # interval is followed by a short one, so the median stays at the period however loaded the
+    # host (counting intervals over 0.105 s failed a CI run in a loaded phase: 21 % of them)
+    intervals = np.diff(last["/vrpn_mocap/leader/pose"])
+    assert np.median(intervals) < 0.103, intervals
 
 
 def test_a_composed_real_time_run_starts_on_the_wall_clock_of_its_start(tmp_path):
