@@ -136,8 +136,8 @@ def test_lockstep_logs_each_answer_to_a_clock_at_that_clock(fast_runs):
 def test_bag_publish_time_is_when_each_node_sent_it(fast_runs):
     """As rosbag2 writes them: log time is the recorder's clock at reception (simulated time in
     lockstep), publish time the publisher's send on the host clock (the middleware's source
-    timestamp; it was the log time again). So each period's sends follow the loop, process to
-    process: the truth, the mocap pose, the estimate, the torque, the voltage of the frame."""
+    timestamp; before, it repeated the log time). So each period's sends follow the loop, process
+    to process: the truth, the mocap pose, the estimate, the torque, the voltage of the frame."""
     from rclpy.serialization import deserialize_message
 
     loop = (TRUTH_LEADER, LEADER_POSE, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE)

@@ -4,11 +4,12 @@ Small zstd chunks and a flush every `flush_period` seconds: a recorder killed wi
 leaves a file readable up to the last flush, and `./dmr bag recover FILE` rewrites it into a
 complete, indexed MCAP. Log time is the recorder's clock at reception (simulated time when
 use_sim_time is on); publish time is when the publisher sent it, on the host's clock (the
-middleware's source timestamp), as rosbag2 writes them. What came in is taken in batches, every `poll_period` of wall time
-(dmr_common.node.PolledInputs: one wake of the process a batch, where it had one a message, 13 a
-lockstep period), each message at its place in the batch by the time it was sent; /clock is in
-the batch too and sets the clock where it was sent, so that a message is logged at the newest
-/clock sent before it. A crash can lose up to REORDER_WINDOW and a batch more than the last flush.
+middleware's source timestamp), as rosbag2 writes them. What came in is taken in batches, every
+`poll_period` of wall time (dmr_common.node.PolledInputs: one wake of the process a batch, where
+it had one a message, 13 a lockstep period), each message at its place in the batch by the time
+it was sent; /clock is in the batch too and sets the clock where it was sent, so that a message
+is logged at the newest /clock sent before it. A crash can lose up to REORDER_WINDOW and a batch
+more than the last flush.
 """
 
 from __future__ import annotations

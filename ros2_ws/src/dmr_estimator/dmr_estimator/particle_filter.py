@@ -90,9 +90,9 @@ from dmr_dynamics.model import JACKKNIFE_COS_MIN, DMRModel, DMRParams, Jackknife
 
 RESAMPLERS = ("systematic", "stratified", "multinomial")
 MAX_SUBSTEPS = 100  # RK4 sub-steps of one propagation at most (1 ms at 10 Hz)
+LEVERS_PARTICLES = 200  # the particle count MODEL_MISMATCH_LEVERS are calibrated at (PFConfig.calibration_warning)
 # PFConfig overrides for a robot unlike its model (see the module docstring): `estimator_params`
 # of a scenario, or the estimator node's parameters
-LEVERS_PARTICLES = 200  # the particle count MODEL_MISMATCH_LEVERS are calibrated at (PFConfig.calibration_warning)
 MODEL_MISMATCH_LEVERS = {
     "carry_pose": True,
     "pose_model_error": 0.002,
@@ -410,18 +410,18 @@ def _matched_walk(pose, predicted, spread, accepted, innovation_sq, walk_var, mo
     reference): the running mean of the pose innovations' squares on the accepted axes
     (`innovation_sq`, x and y sharing theirs) and the walk from what it shows beyond spread + R,
     never below `floor`, both updated in place."""
-    square, share = np.empty(4), np.empty(4)
+    square, pooled_spread = np.empty(4), np.empty(4)
     for j in range(4):
         d = pose[j] - predicted[j]
         if j >= 2:
             d = wrap_angle(d)
-        square[j], share[j] = d * d, spread[j]
+        square[j], pooled_spread[j] = d * d, spread[j]
     square[0] = square[1] = 0.5 * (square[0] + square[1])
-    share[0] = share[1] = 0.5 * (spread[0] + spread[1])
+    pooled_spread[0] = pooled_spread[1] = 0.5 * (spread[0] + spread[1])
     for j in range(4):
         if accepted[j]:
             innovation_sq[j] = (1 - a) * innovation_sq[j] + a * square[j]
-        walk_var[j] = max(floor[j], (1 - a) * walk_var[j] + a * (innovation_sq[j] - share[j] - mocap_variance[j]))
+        walk_var[j] = max(floor[j], (1 - a) * walk_var[j] + a * (innovation_sq[j] - pooled_spread[j] - mocap_variance[j]))
 
 
 def _carried(propagated, good, pose, accepted, walk, noise, normals):
