@@ -22,7 +22,7 @@ from dmr_common.topics import (
 )
 from graph_run import DOMAIN, descendant, launch, launch_cmd
 
-from dmr_bringup.analysis import bag_metrics, load, series
+from dmr_bringup.analysis import bag_metrics, load, send_times, series
 from dmr_bringup.bag import read_messages
 from dmr_bringup.closed_loop import simulate
 from dmr_bringup.graph import outputs
@@ -138,20 +138,16 @@ def test_bag_publish_time_is_when_each_node_sent_it(fast_runs):
     lockstep), publish time the publisher's send on the host clock (the middleware's source
     timestamp; before, it repeated the log time). So each period's sends follow the loop, process
     to process: the truth, the mocap pose, the estimate, the torque, the voltage of the frame."""
-    from rclpy.serialization import deserialize_message
-
-    loop = (TRUTH_LEADER, LEADER_POSE, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE)
+    loop = [t.name for t in (TRUTH_LEADER, LEADER_POSE, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE)]
     for _, bag in fast_runs:
-        sent = {t.name: {} for t in loop}
         started = bag.stat().st_mtime_ns - 600 * 10**9  # the run ended at the bag's last write, minutes after its start at most
-        for topic, _, data, log_time, publish_time in read_messages(bag, [t.name for t in loop], publish_time=True):
-            stamp = deserialize_message(data, TOPICS[topic].msg_class).header.stamp
+        for topic, _, _, log_time, publish_time in read_messages(bag, loop, publish_time=True):
             assert log_time < 100 * 10**9 < started < publish_time <= bag.stat().st_mtime_ns, (topic, log_time, publish_time)
-            sent[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, publish_time)
+        sent = send_times(bag, loop)
         periods = sorted(set.intersection(*(set(times) for times in sent.values())))
         assert len(periods) > 150
         for period in periods:
-            times = [sent[t.name][period] for t in loop]
+            times = [sent[topic][period] for topic in loop]
             assert times == sorted(times) and len(set(times)) == len(times), (period, times)
 
 

@@ -34,9 +34,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from dmr_common.topics import CLOCK, LEADER_POSE, TOPICS, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
-from rclpy.serialization import deserialize_message
+from dmr_common.topics import CLOCK, LEADER_POSE, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
 
+from dmr_bringup.analysis import send_times
 from dmr_bringup.bag import read_messages
 from dmr_bringup.recorder import PERIODIC_TOPICS
 
@@ -182,7 +182,7 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     expected = 601
     drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
-    sent = send_times(bag, [CLOCK.name, *HOPS])
+    sent = sent_seconds(bag, [CLOCK.name, *HOPS])
     clock = sent.pop(CLOCK.name)
     stamps = sorted(clock)[5:-5]  # the start and the end are not the run's pace
     print("lockstep, wall time from a period's /clock to each event (sent by its node, the bag's publish time):")
@@ -191,7 +191,7 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     print(f"  period: p50 {np.percentile(period, 50):.1f} ms, p90 {np.percentile(period, 90):.1f} ms")
 
     wall, bag, *_ = launch(Path(tmp) / "rt", "--duration", "20", *extra, env=env)
-    sent = send_times(bag, HOPS)
+    sent = sent_seconds(bag, HOPS)
     print("real time, latency budget per hop, from the mocap pose's stamp to each event (sent by its node):")
     print_hops({s: s * 1e-9 for s in sent[LEADER_POSE.name]}, sent)
     return fast_wall
@@ -200,17 +200,9 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
 HOPS = [LEADER_POSE.name, VELOCITY_ESTIMATE.name, WHEEL_TORQUE.name, WHEEL_VOLTAGE.name]  # along the loop
 
 
-def send_times(bag, topics) -> dict:
-    """{topic: {stamp ns: when its node sent it, s}}: each message's publish time (the publisher's
-    send, on the host clock, as the recorder writes it) by the stamp it carries (the period's
-    pose stamp, carried along the loop; /clock's own time). The first message of a stamp: the
-    voltage of a frame the bridge wrote, not a keepalive's."""
-    out = {t: {} for t in topics}
-    for topic, _, data, _, publish_time in read_messages(bag, topics=topics, publish_time=True):
-        msg = deserialize_message(data, TOPICS[topic].msg_class)
-        stamp = msg.clock if topic == CLOCK.name else msg.header.stamp
-        out[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, publish_time * 1e-9)
-    return out
+def sent_seconds(bag, topics) -> dict:
+    """analysis.send_times in seconds: {topic: {stamp ns: when its node sent it, s}}."""
+    return {topic: {stamp: ns * 1e-9 for stamp, ns in sent.items()} for topic, sent in send_times(bag, topics).items()}
 
 
 def print_hops(origin: dict, arrivals: dict):

@@ -37,6 +37,18 @@ def load(path, topics=None):
     return out
 
 
+def send_times(path, topics) -> dict:
+    """{topic: {stamp ns: publish time ns}}: when the node sent each message (the bag's publish
+    time, the DDS source timestamp on the host clock) by the stamp it carries (/clock's: its own
+    time); the first message of a stamp (the voltage of a frame the bridge wrote, not a keepalive's)."""
+    out = {t: {} for t in topics}
+    for topic, type_name, data, _, publish_time in read_messages(path, topics, publish_time=True):
+        msg = deserialize_message(data, message_class(type_name))
+        stamp = msg.clock if topic == T.CLOCK.name else msg.header.stamp
+        out[topic].setdefault(stamp.sec * 1_000_000_000 + stamp.nanosec, publish_time)
+    return out
+
+
 def _at(items, t, tolerance=0.2):
     """The message with stamp t, else the latest before it (within tolerance)."""
     if not items:
