@@ -182,36 +182,32 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     expected = 601
     drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
-    sent = sent_seconds(bag, [CLOCK.name, *HOPS])
+    sent = send_times(bag, [CLOCK.name, *HOPS])
     clock = sent.pop(CLOCK.name)
     stamps = sorted(clock)[5:-5]  # the start and the end are not the run's pace
     print("lockstep, wall time from a period's /clock to each event (sent by its node, the bag's publish time):")
     print_hops({s: clock[s] for s in stamps}, sent)
-    period = np.diff([clock[s] for s in stamps]) * 1e3
+    period = np.diff([clock[s] for s in stamps]) * 1e-6
     print(f"  period: p50 {np.percentile(period, 50):.1f} ms, p90 {np.percentile(period, 90):.1f} ms")
 
     wall, bag, *_ = launch(Path(tmp) / "rt", "--duration", "20", *extra, env=env)
-    sent = sent_seconds(bag, HOPS)
+    sent = send_times(bag, HOPS)
     print("real time, latency budget per hop, from the mocap pose's stamp to each event (sent by its node):")
-    print_hops({s: s * 1e-9 for s in sent[LEADER_POSE.name]}, sent)
+    print_hops({s: s for s in sent[LEADER_POSE.name]}, sent)  # a pose's stamp is its origin
     return fast_wall
 
 
 HOPS = [LEADER_POSE.name, VELOCITY_ESTIMATE.name, WHEEL_TORQUE.name, WHEEL_VOLTAGE.name]  # along the loop
 
 
-def sent_seconds(bag, topics) -> dict:
-    """analysis.send_times in seconds: {topic: {stamp ns: when its node sent it, s}}."""
-    return {topic: {stamp: ns * 1e-9 for stamp, ns in sent.items()} for topic, sent in send_times(bag, topics).items()}
-
-
 def print_hops(origin: dict, arrivals: dict):
-    """p50 / p90 / p99 of each event after the period's origin, and of each hop after the one before."""
+    """p50 / p90 / p99 of each event after the period's origin, and of each hop after the one before
+    (both in ns: {stamp: time}), printed in ms."""
     previous = None
     for topic in HOPS:
         common = [s for s in origin if s in arrivals[topic] and (previous is None or s in arrivals[previous])]
-        total = np.array([arrivals[topic][s] - origin[s] for s in common]) * 1e3
-        hop = np.array([arrivals[topic][s] - (arrivals[previous][s] if previous else origin[s]) for s in common]) * 1e3
+        total = np.array([arrivals[topic][s] - origin[s] for s in common]) * 1e-6
+        hop = np.array([arrivals[topic][s] - (arrivals[previous][s] if previous else origin[s]) for s in common]) * 1e-6
         p = lambda x: " / ".join(f"{np.percentile(x, q):5.1f}" for q in (50, 90, 99))  # noqa: E731
         print(f"  {topic:28s} n {len(common):4d}  since origin p50/p90/p99 {p(total)} ms   this hop {p(hop)} ms")
         previous = topic
