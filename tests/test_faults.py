@@ -223,9 +223,10 @@ def test_a_killed_estimator_stops_the_robot_and_comes_back(realtime):
     error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])  # grown while the robots stood, then caught up:
     stood = window(s, killed - start, resumed - start)
     after = error[window(s, resumed - start + 2.0, RECORDER_KILLED - 0.3)]
-    # falling, and below half the stand's worst by the window's end (its mean, 0.433 against 0.432,
-    # failed a CI run in a loaded phase: the respawn came late and the window held 0.5 s of the catch-up)
-    assert after[-1] < after[0] and after[-1] < 0.5 * error[stood].max(), (after, error[stood].max())
+    # never as far behind as at the stand's worst, and below half of that by the window's end (its
+    # mean, 0.433 against 0.432, failed a CI run in a loaded phase: the respawn came late and the
+    # window held 0.5 s of the catch-up; once caught up the error wanders at the tracking floor)
+    assert after.max() < error[stood].max() and after[-1] < 0.5 * error[stood].max(), (after, error[stood].max())
 
 
 def test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers(realtime):
