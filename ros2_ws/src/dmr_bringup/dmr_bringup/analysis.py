@@ -210,7 +210,7 @@ def write_bag(result, path, h1=0.05, h2=0.05):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-    from dmr_controller.messages import JOINTS, pose_transform
+    from dmr_controller.messages import JOINTS, desired_transforms
 
     from .bag import BagWriter
 
@@ -222,11 +222,8 @@ def write_bag(result, path, h1=0.05, h2=0.05):
         stamp, ns = seconds_to_stamp(float(t)), int(round(float(t) * 1e9))
         ref = MultiDOFJointTrajectory(joint_names=list(JOINTS))
         ref.header.stamp = stamp
-        th1_d, th2_d = float(s["th1_d"][k]), float(s["th2_d"][k])
-        x2_d = s["x_d"][k] - h2 * math.cos(th2_d) - h1 * math.cos(th1_d)
-        y2_d = s["y_d"][k] - h2 * math.sin(th2_d) - h1 * math.sin(th1_d)
         point = MultiDOFJointTrajectoryPoint()
-        point.transforms = [pose_transform(s["x_d"][k], s["y_d"][k], th1_d), pose_transform(x2_d, y2_d, th2_d)]
+        point.transforms = desired_transforms(s["x_d"][k], s["y_d"][k], float(s["th1_d"][k]), float(s["th2_d"][k]), h1, h2)
         point.time_from_start.sec, point.time_from_start.nanosec = stamp.sec, stamp.nanosec
         ref.points = [point]
         msgs = [(T.REFERENCE.name, ref)]

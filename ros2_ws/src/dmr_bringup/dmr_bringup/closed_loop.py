@@ -207,18 +207,23 @@ def saturation_fraction(u_r, u_l, voltage_limit: float) -> float:
     return float(np.mean(at)) if len(at) else 0.0
 
 
-def consistency(rec: dict, mask) -> dict:
-    """How honest the reported (v1, w1) covariance is: the share of periods whose true velocity lies
-    in the 95 % ellipse (about 0.95 for an honest filter, less when it is overconfident) and the
-    mean normalised estimation error squared, e^T P^-1 e (2 for an honest 2-D estimate); over the
-    periods in `mask` that have an estimate, its covariance and the truth."""
+def nees_series(rec: dict, mask):
+    """Each period's normalised estimation error squared of (v1, w1), e^T P^-1 e, over the periods
+    in `mask` that have an estimate, its covariance and the truth."""
     e = np.stack([rec["v_est"] - rec["v1"], rec["w_est"] - rec["w1"]], axis=-1)
     P = np.stack([np.stack([rec["cov_vv"], rec["cov_vw"]], -1), np.stack([rec["cov_vw"], rec["cov_ww"]], -1)], -2)
     mask = mask & np.isfinite(e).all(-1) & np.isfinite(P).all((-1, -2))
     e, P = e[mask], P[mask]
-    if not len(e):
+    return np.einsum("ni,nij,nj->n", e, np.linalg.inv(P + 1e-12 * np.eye(2)), e)
+
+
+def consistency(rec: dict, mask) -> dict:
+    """How honest the reported (v1, w1) covariance is: the share of periods whose true velocity lies
+    in the 95 % ellipse (about 0.95 for an honest filter, less when it is overconfident) and the
+    mean NEES (2 for an honest 2-D estimate), over nees_series's periods."""
+    nees = nees_series(rec, mask)
+    if not len(nees):
         return {"coverage_95": float("nan"), "nees": float("nan")}
-    nees = np.einsum("ni,nij,nj->n", e, np.linalg.inv(P + 1e-12 * np.eye(2)), e)
     return {"coverage_95": float(np.mean(nees <= 5.991)), "nees": float(np.mean(nees))}  # chi2(2) 95 %: 5.991
 
 

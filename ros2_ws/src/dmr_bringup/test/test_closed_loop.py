@@ -26,6 +26,18 @@ def position_error(result):
     return e["x"] + e["y"]
 
 
+def copy_bag(src, dst, keep=lambda topic, log_time: True):
+    """A BagWriter at dst holding src's messages that `keep` keeps, left open for more."""
+    from dmr_bringup.bag import BagWriter, read_messages
+
+    out = BagWriter(dst)
+    for topic, type_name, data, log_time in read_messages(src):
+        out.add_topic(topic, type_name)
+        if keep(topic, log_time):
+            out.write(topic, data, log_time)
+    return out
+
+
 def run(name, **changes):
     return simulate(load_scenario(name).with_(**changes))
 
@@ -244,16 +256,11 @@ def test_the_plans_end_held_after_it_is_no_tracking_error(tmp_path):
     from rclpy.serialization import deserialize_message, serialize_message
 
     from dmr_bringup.analysis import bag_metrics, write_bag
-    from dmr_bringup.bag import BagWriter, read_messages
+    from dmr_bringup.bag import read_messages
 
-    result = run("trial2_lane_change", duration=12.0)
-    bag = write_bag(result, tmp_path / "run.mcap")
-    held = BagWriter(tmp_path / "held.mcap")
-    last = {}
-    for topic, type_name, data, log_time in read_messages(bag):
-        held.add_topic(topic, type_name)
-        held.write(topic, data, log_time)
-        last[topic] = (data, log_time)
+    bag = write_bag(run("trial2_lane_change", duration=12.0), tmp_path / "run.mcap")
+    held = copy_bag(bag, tmp_path / "held.mcap")
+    last = {topic: (data, log_time) for topic, _, data, log_time in read_messages(bag)}
     for k in range(1, 5):  # four periods more: the end sample again, the robot 15 mm further on each
         for topic, (data, log_time) in last.items():
             msg = deserialize_message(data, TOPICS[topic].msg_class)
@@ -294,19 +301,17 @@ def test_a_bag_that_misses_one_estimate_still_has_the_estimates_metrics(tmp_path
     from dmr_common import topics as T
 
     from dmr_bringup.analysis import bag_metrics, write_bag
-    from dmr_bringup.bag import BagWriter, read_messages
+    from dmr_bringup.bag import read_messages
 
     bag = write_bag(run("trial1_sinusoid", duration=14.0), tmp_path / "run.mcap")
-    holed = BagWriter(tmp_path / "holed.mcap")
-    dropped = 0
-    for topic, type_name, data, log_time in read_messages(bag):
-        holed.add_topic(topic, type_name)
-        if topic == T.VELOCITY_ESTIMATE.name and not dropped:
-            dropped += 1
-            continue
-        holed.write(topic, data, log_time)
-    holed.close()
+    first = min(t for topic, _, _, t in read_messages(bag) if topic == T.VELOCITY_ESTIMATE.name)
+    copy_bag(bag, tmp_path / "holed.mcap", keep=lambda topic, log_time: (topic, log_time) != (T.VELOCITY_ESTIMATE.name, first)).close()
     full, holed = bag_metrics(bag), bag_metrics(tmp_path / "holed.mcap")
-    assert dropped == 1 and "estimation_rmse" in holed and "estimate_consistency" in holed, holed
+
+    def estimates(path):
+        return sum(topic == T.VELOCITY_ESTIMATE.name for topic, *_ in read_messages(path))
+
+    assert estimates(tmp_path / "holed.mcap") == estimates(bag) - 1
+    assert "estimation_rmse" in holed and "estimate_consistency" in holed, holed
     assert holed["estimation_rmse"] == full["estimation_rmse"]  # the first period is in the transient
     assert holed["estimate_consistency"] == full["estimate_consistency"]

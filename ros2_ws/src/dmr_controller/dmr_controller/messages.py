@@ -33,11 +33,17 @@ def _twist(linear_x, angular_z):
     return tw
 
 
+def desired_transforms(x, y, th1, th2, h1: float, h2: float) -> list[Transform]:
+    """The point's transforms: the leader's desired pose, and the follower's from (1)-(2) with
+    the nominal h1, h2."""
+    x2 = x - h2 * math.cos(th2) - h1 * math.cos(th1)
+    y2 = y - h2 * math.sin(th2) - h1 * math.sin(th1)
+    return [pose_transform(x, y, th1), pose_transform(x2, y2, th2)]
+
+
 def to_point(ref: RefSample, h1: float, h2: float) -> MultiDOFJointTrajectoryPoint:
-    x2 = ref.x - h2 * math.cos(ref.th2) - h1 * math.cos(ref.th1)
-    y2 = ref.y - h2 * math.sin(ref.th2) - h1 * math.sin(ref.th1)
     point = MultiDOFJointTrajectoryPoint()
-    point.transforms = [pose_transform(ref.x, ref.y, ref.th1), pose_transform(x2, y2, ref.th2)]
+    point.transforms = desired_transforms(ref.x, ref.y, ref.th1, ref.th2, h1, h2)
     point.velocities = [_twist(ref.v1, ref.w1), _twist(0.0, ref.w2)]
     point.accelerations = [_twist(ref.v1_dot, ref.w1_dot), _twist(0.0, 0.0)]
     sec, nanosec = divmod(int(round(ref.t * 1e9)), 1_000_000_000)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from dmr_bringup.closed_loop import simulate
+from dmr_bringup.closed_loop import nees_series, simulate
 from dmr_bringup.scenario import LINKED_ROBOT, ROBOTS, load_scenario
 from dmr_dynamics.model import DMRParams
 from dmr_dynamics.plant import Plant
@@ -13,19 +13,6 @@ from dmr_estimator.particle_filter import LEVERS_PARTICLES, MODEL_MISMATCH_LEVER
 
 TRIALS = ["trial1_sinusoid", "trial2_lane_change", "trial3_waypoints"]
 CASES = ["measurement_noise", "unmodeled_dynamics", "parametric_uncertainty"]
-
-
-def nees(result, transient=10.0):
-    """Each period's normalised estimation error squared after the transient, e^T P^-1 e."""
-    s = result.series
-    steady = s["t"] >= transient
-    err = np.stack([s["v1"] - s["v_est"], s["w1"] - s["w_est"]], axis=1)[steady]
-    cov = np.stack([np.stack([s["cov_vv"], s["cov_vw"]], 1), np.stack([s["cov_vw"], s["cov_ww"]], 1)], 1)[steady]
-    return np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
-
-
-def coverage(result, transient=10.0):
-    return float(np.mean(nees(result, transient) < 5.991))  # chi-square 95 % with 2 dof
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -47,7 +34,8 @@ def test_the_filter_pays_in_the_closed_loop(name, controller):
 @pytest.mark.parametrize("name", ["trial1_sinusoid", "trial2_lane_change"])
 def test_covariance_is_honest(name):
     """Over three seeds: one run's coverage scatters by several per cent between seeds."""
-    mean = np.mean([coverage(simulate(load_scenario(name).with_(seed=seed))) for seed in (1, 2, 3)])
+    runs = [simulate(load_scenario(name).with_(seed=seed)).metrics for seed in (1, 2, 3)]
+    mean = np.mean([m["estimate_consistency"]["coverage_95"] for m in runs])
     assert 0.80 <= mean <= 0.995, mean
 
 
@@ -483,9 +471,8 @@ def test_with_carried_poses_tempering_keeps_a_surprise_from_collapsing_the_cloud
     sample size of 5 % (min_ess, among the levers) keeps the cloud: no step's NEES above 100."""
 
     def worst_nees(**levers):
-        return float(
-            nees(simulate(load_scenario("trial3_waypoints").with_(plant={}, estimator_params=levers, duration=40.0, seed=2))).max()
-        )
+        s = simulate(load_scenario("trial3_waypoints").with_(plant={}, estimator_params=levers, duration=40.0, seed=2)).series
+        return float(nees_series(s, s["t"] >= 10.0).max())
 
     untempered, tempered = worst_nees(**{**MODEL_MISMATCH_LEVERS, "min_ess": 0.0}), worst_nees(**MODEL_MISMATCH_LEVERS)
     assert tempered < 100 < 1e4 < untempered, (tempered, untempered)
