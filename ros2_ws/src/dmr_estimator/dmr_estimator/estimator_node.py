@@ -141,6 +141,7 @@ class EstimatorNode(DMRNode):
             v=f"{last.v:.4f}" if last else "nan",
             w=f"{last.w:.4f}" if last else "nan",
             std_v=f"{math.sqrt(max(last.covariance[0, 0], 0)):.4f}" if last else "nan",
+            covariance_scale=f"{self.filter.covariance_scale:.3f}",  # the published over the particles' (whiteness_rate)
         )
 
 

@@ -46,7 +46,9 @@ matching too, so that a filter whose model is wrong widens instead of claiming a
 does not have; a faster bias walk (1 mN m per step: a motor gain spread or a disturbance torque
 is a bias the default walk cannot reach in a run), more process noise on v1, and `min_ess` at 5 %
 (a carried pose's likelihood is as sharp as Q + R: at a turn the prediction missed, every weight
-but one underflowed and the covariance collapsed, NEES 1.3e5 for a step). Carrying the
+but one underflowed and the covariance collapsed, NEES 1.3e5 for a step); `whiteness_rate`, the
+published covariance scaled by what the carried heading's innovations say of the cloud's width
+(`_covariance_scale`, `prior_variance_ratio`). Carrying the
 pose is what bounded w on trial 1: from the mocap pose every step, 0.05 rad of heading noise
 teaches the filter little of w (0.59x the measurement, worst of 12 seeds, with the earlier
 levers), carried and filtered 0.47-0.48x, and v 0.13x against 0.21-0.23x. The earlier levers are
@@ -101,6 +103,7 @@ MODEL_MISMATCH_LEVERS = {
     "bias_walk": 0.001,
     "process_v": 0.006,
     "min_ess": 0.05,
+    "whiteness_rate": 0.01,
 }
 
 
@@ -128,6 +131,10 @@ class PFConfig:
     adapt_rate: float = 0.0  # covariance matching: weight of each step's innovation in the process noise (0: off)
     delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
     carry_pose: bool = False  # each particle carries its own pose from step to step, weighted by the mocap pose (_carry)
+    whiteness_rate: float = (
+        0.0  # carried poses: weight of each step in the heading innovations' autocorrelation (0: off; _covariance_scale)
+    )
+    whiteness_bound: float = 2.0  # ... which scales the published covariance by at most this factor, either way
     heading_walk: float = 0.004  # rad per step: the least random walk of a carried heading (pose_model_error: of a position)
     position_walk_share: float = 1.0  # ... and at least this share of sigma_position (see walk_floor)
     heading_walk_share: float = 0.5  # ... and of sigma_heading
@@ -157,6 +164,7 @@ class PFConfig:
             "gate_heading",
             "ride_through",
             "converged_std_v",
+            "whiteness_bound",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -174,12 +182,18 @@ class PFConfig:
             "heading_walk",
             "position_walk_share",
             "heading_walk_share",
+            "whiteness_rate",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"estimator.{name} must be a number >= 0, got {value!r}")
-        if self.min_ess > 1 or self.adapt_rate > 1:
-            raise ValueError(f"estimator.min_ess and adapt_rate must be in [0, 1], got {self.min_ess!r}, {self.adapt_rate!r}")
+        for name in ("min_ess", "adapt_rate", "whiteness_rate"):
+            if getattr(self, name) > 1:
+                raise ValueError(f"estimator.{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if self.whiteness_rate > 0 and not self.carry_pose:
+            raise ValueError("estimator.whiteness_rate needs carry_pose: it watches the carried heading's innovations")
+        if self.whiteness_bound < 1:
+            raise ValueError(f"estimator.whiteness_bound must be >= 1, got {self.whiteness_bound!r}")
         if not 0 < self.ess_threshold <= 1:
             raise ValueError(f"estimator.ess_threshold must be in (0, 1], got {self.ess_threshold!r}")
         if self.resampler not in RESAMPLERS:
@@ -366,6 +380,27 @@ def _log_likelihoods(propagated, c, good, pose, measured, use_measured, use_pose
     return loglik
 
 
+def prior_variance_ratio(rho: float, u: float) -> float:
+    """P* / P: a filtered state's real prior error variance over the one its filter believes, from
+    the innovations' lag-1 autocorrelation rho (Mehra's whiteness test of a Kalman filter's gain).
+    For a state that walks, measured with noise r and filtered with the gain K = P / (P + r), the
+    prior error e' = (1 - K) e - K n + w gives, at the steady state,
+
+        rho = r (P* - P) / ((P + r) (P* + r)),
+
+    zero when the two agree, negative when the filter's prior is wider than its error (its gain
+    too high: it over-reacts, and the next innovation undoes part of this one), positive when it
+    is narrower. Solved for the ratio, with u = P / r:
+
+        P* / P = (u + rho (u + 1)) / (u (1 - rho (u + 1))),
+
+    0 where the numerator is not positive, inf where the denominator is not."""
+    q = rho * (u + 1.0)
+    if q >= 1.0:
+        return math.inf
+    return max(u + q, 0.0) / (u * (1.0 - q))
+
+
 def _posterior(loglik, weights, propagated, c, good, c_new):
     """ParticleFilter._step's weighting and estimate as one loop, meant compiled: the new
     weights (the prior's times the likelihood, from log-weights with their maximum subtracted,
@@ -505,6 +540,7 @@ class ParticleFilter:
         self.weights = None
         self.last = None
         self._mean = self._cov = None  # estimate of the current step, once computed
+        self.covariance_scale = 1.0  # the published covariance over the particles' (_covariance_scale)
         self._lost = False  # see _track
         self._seen_at = None  # (leader, follower): time of each body's last accepted pose
         self._candidate, self._candidate_count = None, 0  # consecutive gated-out poses that agree
@@ -545,6 +581,10 @@ class ParticleFilter:
         self.weights = np.full(n, 1.0 / n)
         self._innovation_sq = np.array([cfg.sigma_v, cfg.sigma_w]) ** 2  # as if the model were right
         self._extra_q = np.zeros(2)
+        # the heading innovation's running mean, variance and lag-1 covariance, the latest one, and
+        # its prior's variance over the mocap's (_watch_whiteness): white until shown otherwise
+        self._heading_mean, self._heading_c0, self._heading_c1, self._heading_previous, self._heading_u = 0.0, 0.0, 0.0, None, 1.0
+        self.covariance_scale = 1.0
 
     def tracked_poses(self, estimate: Estimate, leader, follower):
         """(leader (x1, y1, th1), follower (x2, y2, th2)) for the controller: each body's measured
@@ -700,6 +740,8 @@ class ParticleFilter:
         if measured is not None and cfg.adapt_rate > 0:
             self._match_covariance(propagated[good, 4] / c[good], propagated[good, 5], self.weights[good], measured)
         if cfg.carry_pose:
+            if cfg.whiteness_rate > 0 and accepted[2]:
+                self._watch_whiteness(pose, predicted, spread)
             if cfg.adapt_rate > 0 and cfg.compiled:
                 floor, a = cfg.walk_floor, cfg.adapt_rate
                 _kernels().matched_walk(
@@ -918,6 +960,36 @@ class ParticleFilter:
         std = np.where(accepted, np.sqrt(gain * noise), np.sqrt(walk))
         return predicted + np.where(accepted, gain, 0.0) * innovation + std * normals
 
+    def _watch_whiteness(self, pose, predicted, spread):
+        """One accepted leader heading's innovation into the running statistics of
+        _covariance_scale (weight `whiteness_rate` each: about 10 s at 0.01 and 10 Hz), and the
+        variance of its prior (the prediction's spread plus the walk) over the mocap's."""
+        b = self.config.whiteness_rate
+        d = float(wrap_angle(pose[2] - predicted[2]))
+        self._heading_mean += b * (d - self._heading_mean)
+        d -= self._heading_mean  # a slow bias of the heading is not the gain's doing
+        if self._heading_previous is not None:
+            self._heading_c0 += b * (d * d - self._heading_c0)
+            self._heading_c1 += b * (d * self._heading_previous - self._heading_c1)
+        self._heading_previous = d
+        self._heading_u = float((spread[2] + self._walk_var[2]) / self.config.mocap_variance[2])
+
+    def _covariance_scale(self) -> float:
+        """The published (v1, w1) covariance over the particles': the leader heading's
+        prior_variance_ratio, from its innovations' lag-1 autocorrelation and u = the variance of
+        its prior over the mocap's, bounded to [1 / whiteness_bound, whiteness_bound]. The
+        heading's prior is where a velocity's error shows first (th1 integrates w1), and the fixed
+        walk floors (PFConfig.walk_floor) that widen a benign robot's cloud beyond its error are
+        the heading's too. The particles, their weights and the estimate are not touched.
+        Measured (`./dmr bench estimator --accuracy levers 12`, the README's table): without it
+        the benign plants' ellipse held the truth 99.4-99.7 % of the time on trial 2 and the
+        harder robot's 90.2 % on trial 3; with it 92.8-98.7 % on every plant and trial, the
+        linked robot's trial 2 at 99.4 %. A bound of 2.5 left the harder robot's trial 2 at 99.2 %,
+        3 the idealised trial 3 at 87.8 %."""
+        bound = self.config.whiteness_bound
+        rho = self._heading_c1 / self._heading_c0 if self._heading_c0 > 0 else 0.0
+        return min(max(prior_variance_ratio(rho, self._heading_u), 1.0 / bound), bound)
+
     def _tempered(self, loglik, logprior):
         """loglik * beta, beta in (0, 1] the largest that keeps the effective sample size at
         `min_ess` * I or more. Where the model is wrong the likelihood is sharper than the
@@ -1007,6 +1079,9 @@ class ParticleFilter:
             self.stats["resumed"] += 1
         pose = tuple(self._pose.tolist())
         used = tuple(bool(u) for u in used)
-        self.last = Estimate(float(t), float(mean[0]), float(mean[1]), cov.copy(), accepted, reason, pose, used, not self._lost)
+        if self.config.whiteness_rate > 0:
+            self.covariance_scale = self._covariance_scale()
+        published = cov * self.covariance_scale
+        self.last = Estimate(float(t), float(mean[0]), float(mean[1]), published, accepted, reason, pose, used, not self._lost)
         self._mean = None
         return self.last

@@ -359,6 +359,9 @@ def test_config_validation():
         ({"substeps": 0}, "substeps"),
         ({"substeps": 101}, "substeps"),  # beyond MAX_SUBSTEPS, the cap on what the speed asks for
         ({"pose_model_error": -0.001}, "pose_model_error"),
+        ({"whiteness_rate": 0.01}, "whiteness_rate needs carry_pose"),
+        ({"carry_pose": True, "whiteness_rate": 1.5}, "whiteness_rate"),
+        ({"carry_pose": True, "whiteness_bound": 0.5}, "whiteness_bound"),
     ]:
         with pytest.raises(ValueError, match=key):
             PFConfig(**bad)
@@ -389,6 +392,8 @@ def test_on_a_robot_unlike_its_model_the_levers_make_the_filter_accurate_and_hon
 @pytest.mark.parametrize(
     ("plant", "trial"),
     [
+        ("idealised", "trial2_lane_change"),
+        ("realistic", "trial2_lane_change"),
         ("idealised", "trial3_waypoints"),
         ("harder", "trial2_lane_change"),
         ("harder", "trial3_waypoints"),
@@ -397,10 +402,10 @@ def test_on_a_robot_unlike_its_model_the_levers_make_the_filter_accurate_and_hon
 )
 def test_with_the_levers_the_covariance_is_honest_where_the_model_is_right_and_where_not(plant, trial):
     """The 95 % ellipse holds the truth 90-99 % of the time, mean of twelve seeds (one run's
-    coverage scatters by several per cent, the mean of three by about 2 %, as much as the
-    harder robot's trial 3 has to spare: 90.2 % over twelve): not overconfident on the harder
-    robot nor at the graph's latency, not wider than it must be on the idealised plant (the
-    earlier levers, tempered, held it 100 % there)."""
+    coverage scatters by several per cent, the mean of three by about 2 %): not overconfident on
+    the harder robot nor at the graph's latency, not wider than it must be where the model is
+    right (the earlier levers, tempered, held it 100 % on the idealised plant; the levers before
+    the whiteness scale 99.4 % and 99.7 % on the idealised and realistic trial 2)."""
     runs = [_filtered(trial, ROBOTS[plant], seed, **MODEL_MISMATCH_LEVERS) for seed in range(1, 13)]
     mean = np.mean([m["estimate_consistency"]["coverage_95"] for m in runs])
     assert 0.90 <= mean <= 0.99, mean
@@ -453,15 +458,67 @@ def test_with_carried_poses_covariance_matching_keeps_the_harder_robot_honest():
 
 def test_carried_poses_with_fewer_particles_than_calibrated_are_overconfident_and_say_so():
     """The levers' walks are calibrated at LEVERS_PARTICLES: with half as many the harder robot's
-    trial 1 is overconfident (mean of six seeds; 0.92 at 200 over twelve), which is what the
+    trial 1 is overconfident (mean of six seeds: below the 90 % band's floor; over twelve 0.85
+    at 100 and 0.93 at 200 with the whiteness scale, 0.79 at 100 before it), which is what the
     estimator node's start-up warning (PFConfig.calibration_warning) tells whoever lowers
     `pf.particles`; at the calibrated count, more, or without carried poses it says nothing."""
     few = {**MODEL_MISMATCH_LEVERS, "particles": LEVERS_PARTICLES // 2}
     runs = [_filtered("trial1_sinusoid", ROBOTS["harder"], seed, **few)["estimate_consistency"]["coverage_95"] for seed in range(1, 7)]
-    assert np.mean(runs) < 0.85, runs
+    assert np.mean(runs) < 0.90, runs
     assert "pf.particles 100" in PFConfig(**few).calibration_warning()
     quiet = [MODEL_MISMATCH_LEVERS, {**MODEL_MISMATCH_LEVERS, "particles": 300}, {"particles": 50}]
     assert not any(PFConfig(**c).calibration_warning() for c in quiet)
+
+
+def test_prior_variance_ratio_reads_a_kalman_filters_error_off_its_innovations():
+    """prior_variance_ratio's derivation, held against a scalar Kalman filter of a random walk
+    measured with noise, whose filter assumes a walk 4x too large, the right one, and 4x too
+    small: the ratio read off its innovations' lag-1 autocorrelation is its real prior error
+    variance over the one it believes."""
+    from scipy.signal import lfilter
+
+    from dmr_estimator.particle_filter import prior_variance_ratio
+
+    rng = np.random.default_rng(5)
+    r, q, n = 1.0, 0.2, 400_000
+    x = np.cumsum(rng.normal(0.0, math.sqrt(q), n))
+    y = x + rng.normal(0.0, math.sqrt(r), n)
+    ratios = {}
+    for assumed in (4 * q, q, q / 4):
+        p = 0.5 * (assumed + math.sqrt(assumed**2 + 4 * assumed * r))  # the steady prior: P = P r / (P + r) + Q
+        k = p / (p + r)
+        posterior = lfilter([k], [1.0, k - 1.0], y)  # x^_i = x^_{i-1} + K (y_i - x^_{i-1})
+        prior = np.concatenate([[0.0], posterior[:-1]])
+        innovation = (y - prior)[1000:]
+        innovation -= innovation.mean()
+        rho = np.mean(innovation[1:] * innovation[:-1]) / np.mean(innovation**2)
+        real = np.var((x - prior)[1000:]) / p
+        ratios[assumed / q] = (prior_variance_ratio(rho, p / r), real)
+    for read, real in ratios.values():
+        assert read == pytest.approx(real, rel=0.05), ratios
+    assert ratios[4.0][1] < 0.8 and ratios[1.0][1] == pytest.approx(1.0, rel=0.05) and ratios[0.25][1] > 1.3, ratios
+    assert prior_variance_ratio(0.0, 0.7) == 1.0 and prior_variance_ratio(-0.9, 0.5) == 0.0
+
+
+def test_the_whiteness_scale_narrows_a_benign_robots_ellipse_and_touches_nothing_else():
+    """Where the model is right the levers' fixed walk floors (PFConfig.walk_floor) make the cloud
+    wider than the error: on the idealised plant's trial 2 the ellipse held the truth more than
+    99 % of the time (mean of six seeds). Its heading innovations say so (negatively correlated):
+    scaled by what they say (_covariance_scale), the published covariance holds it 90-99 % of the
+    time; the estimates themselves are the same, bit for bit."""
+    from dmr_bringup.closed_loop import simulate as sim
+
+    def runs(rate):
+        params = {**MODEL_MISMATCH_LEVERS, "whiteness_rate": rate}
+        scenario = load_scenario("trial2_lane_change").with_(plant={}, estimator_params=params, duration=40.0)
+        return [sim(scenario.with_(seed=seed)) for seed in range(1, 7)]
+
+    off, on = runs(0.0), runs(MODEL_MISMATCH_LEVERS["whiteness_rate"])
+    coverage = {name: np.mean([r.metrics["estimate_consistency"]["coverage_95"] for r in rs]) for name, rs in (("off", off), ("on", on))}
+    assert coverage["off"] > 0.99 and 0.90 <= coverage["on"] <= 0.99, coverage
+    for a, b in zip(off, on):
+        assert np.array_equal(a.series["v_est"], b.series["v_est"]) and np.array_equal(a.series["w_est"], b.series["w_est"])
+        assert not np.array_equal(a.series["cov_ww"], b.series["cov_ww"])
 
 
 def test_with_carried_poses_tempering_keeps_a_surprise_from_collapsing_the_cloud():
