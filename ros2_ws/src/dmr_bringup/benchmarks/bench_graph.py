@@ -37,7 +37,6 @@ import numpy as np
 from dmr_common.topics import CLOCK, LEADER_POSE, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
 
 from dmr_bringup.analysis import send_times
-from dmr_bringup.bag import read_messages
 from dmr_bringup.recorder import PERIODIC_TOPICS
 
 
@@ -176,17 +175,15 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     wall, bag, *_ = launch(Path(tmp) / "fast", "--fast", "--duration", "60", *extra, env=env)
     fast_wall = wall
     print(f"--fast, 60 s scenario: {wall:.1f} s wall, {60.0 / wall:.1f}x real time")
-    counts = {}
-    for topic, _, _, _ in read_messages(bag):
-        counts[topic] = counts.get(topic, 0) + 1
+    sent = send_times(bag, PERIODIC_TOPICS)
     expected = 601
-    drops = {t: expected - counts.get(t, 0) for t in PERIODIC_TOPICS}
+    # periods, not messages: dmr_sim's start-up /clock(0) may be recorded beside period 0's own
+    drops = {t: expected - len(stamps) for t, stamps in sent.items()}
     print(f"recorder, lockstep: periods {expected}, missing per topic: {drops}")
-    sent = send_times(bag, [CLOCK.name, *HOPS])
-    clock = sent.pop(CLOCK.name)
+    clock = sent[CLOCK.name]
     stamps = sorted(clock)[5:-5]  # the start and the end are not the run's pace
     print("lockstep, wall time from a period's /clock to each event (sent by its node, the bag's publish time):")
-    print_hops({s: clock[s] for s in stamps}, sent)
+    print_hops({s: clock[s] for s in stamps}, {t: sent[t] for t in HOPS})
     period = np.diff([clock[s] for s in stamps]) * 1e-6
     print(f"  period: p50 {np.percentile(period, 50):.1f} ms, p90 {np.percentile(period, 90):.1f} ms")
 
