@@ -131,9 +131,7 @@ class PFConfig:
     adapt_rate: float = 0.0  # covariance matching: weight of each step's innovation in the process noise (0: off)
     delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
     carry_pose: bool = False  # each particle carries its own pose from step to step, weighted by the mocap pose (_carry)
-    whiteness_rate: float = (
-        0.0  # carried poses: weight of each step in the heading innovations' autocorrelation (0: off; _covariance_scale)
-    )
+    whiteness_rate: float = 0.0  # carried poses: a step's weight in the heading innovations' whiteness (0: off)
     whiteness_bound: float = 2.0  # ... which scales the published covariance by at most this factor, either way
     heading_walk: float = 0.004  # rad per step: the least random walk of a carried heading (pose_model_error: of a position)
     position_walk_share: float = 1.0  # ... and at least this share of sigma_position (see walk_floor)

@@ -506,12 +506,11 @@ def test_the_whiteness_scale_narrows_a_benign_robots_ellipse_and_touches_nothing
     99 % of the time (mean of six seeds). Its heading innovations say so (negatively correlated):
     scaled by what they say (_covariance_scale), the published covariance holds it 90-99 % of the
     time; the estimates themselves are the same, bit for bit."""
-    from dmr_bringup.closed_loop import simulate as sim
 
     def runs(rate):
         params = {**MODEL_MISMATCH_LEVERS, "whiteness_rate": rate}
         scenario = load_scenario("trial2_lane_change").with_(plant={}, estimator_params=params, duration=40.0)
-        return [sim(scenario.with_(seed=seed)) for seed in range(1, 7)]
+        return [simulate(scenario.with_(seed=seed)) for seed in range(1, 7)]
 
     off, on = runs(0.0), runs(MODEL_MISMATCH_LEVERS["whiteness_rate"])
     coverage = {name: np.mean([r.metrics["estimate_consistency"]["coverage_95"] for r in rs]) for name, rs in (("off", off), ("on", on))}
