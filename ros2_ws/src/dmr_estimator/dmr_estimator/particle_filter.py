@@ -189,7 +189,10 @@ class PFConfig:
             if getattr(self, name) > 1:
                 raise ValueError(f"estimator.{name} must be in [0, 1], got {getattr(self, name)!r}")
         if self.whiteness_rate > 0 and not self.carry_pose:
-            raise ValueError("estimator.whiteness_rate needs carry_pose: it watches the carried heading's innovations")
+            raise ValueError(
+                "estimator.whiteness_rate needs carry_pose: it watches the carried heading's innovations"
+                " (set whiteness_rate: 0.0 with carry_pose: false)"
+            )
         if self.whiteness_bound < 1:
             raise ValueError(f"estimator.whiteness_bound must be >= 1, got {self.whiteness_bound!r}")
         if not 0 < self.ess_threshold <= 1:
