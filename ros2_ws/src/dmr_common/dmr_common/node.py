@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -301,7 +302,14 @@ def spin_nodes(classes, args=None) -> int:
     """Construct the nodes `classes` in order and spin them on one executor until Ctrl-C /
     SIGTERM; then each one's on_shutdown() in reverse order (the last started stops first, as the
     launcher stops processes). One class: a node's own process; several: a composed process
-    (dmr_bringup.compose). Exit status 2, naming the node, when its parameters are invalid."""
+    (dmr_bringup.compose). Exit status 2, naming the node, when its parameters are invalid.
+
+    Ctrl-C (SIGINT, as the launcher stops a node) is a shutdown, as SIGTERM is, not a
+    KeyboardInterrupt: rclpy's handler, which init chains to the Python one set here, wakes the
+    executor and shuts the context down, and the callback running then finishes first. Raised
+    inside a callback, the KeyboardInterrupt had cut the recorder's batch short: the run's last
+    messages, taken and not yet written, were missing from the bag."""
+    previous_sigint = signal.signal(signal.SIGINT, lambda *_: None)
     rclpy.init(args=args)
     executor = make_executor()
     nodes = []
@@ -316,7 +324,7 @@ def spin_nodes(classes, args=None) -> int:
     except ParameterError as exc:
         print(f"[{cls.__name__}] invalid configuration: {exc}", file=sys.stderr, flush=True)
         code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except Exception:
         if rclpy.ok():
@@ -328,6 +336,7 @@ def spin_nodes(classes, args=None) -> int:
             node.destroy_node()
         executor.shutdown(timeout_sec=0.0)
         rclpy.try_shutdown()
+        signal.signal(signal.SIGINT, previous_sigint)
     return code
 
 

@@ -99,6 +99,51 @@ def test_a_node_runs_its_callbacks_and_stops_cleanly_on_either_executor(executor
     assert proc.returncode == 0 and out.rstrip().endswith("stopped"), out
 
 
+WORKER = """
+import time
+from dmr_common.node import DMRNode, spin_nodes
+
+class Worker(DMRNode):
+    def __init__(self):
+        super().__init__("worker")
+        self.create_timer(0.05, self.work, clock=self.steady_clock)
+
+    def work(self):
+        print("begin", flush=True)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:  # Python code, where a KeyboardInterrupt would land
+            pass
+        print("end", flush=True)
+
+    def on_shutdown(self):
+        print("stopped", flush=True)
+
+raise SystemExit(spin_nodes([Worker]))
+"""
+
+
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_sigint_in_the_middle_of_a_callback_lets_it_finish_then_stops(executor):
+    """SIGINT arrives while a callback runs: the callback ends as it would, then on_shutdown()
+    runs and the process exits 0 (the recorder's batch in hand is written, not cut short)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    env = {**os.environ, "DMR_EXECUTOR": executor}
+    proc = subprocess.Popen([sys.executable, "-u", "-c", WORKER], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        first = proc.stdout.readline()
+        assert first == "begin\n", first + proc.stdout.read()[-2000:]
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, out
+    assert out.split() == ["end", "stopped"], out
+
+
 def test_an_unknown_executor_is_refused_by_name():
     import os
     import subprocess
