@@ -35,6 +35,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from . import handshake
@@ -298,19 +299,24 @@ def make_executor():
     return EventsExecutor() if choice == "events" else SingleThreadedExecutor()
 
 
+STOP_POLL = 0.1  # s: the longest a node waits in its executor without looking for a stop signal
+
+
 def spin_nodes(classes, args=None) -> int:
     """Construct the nodes `classes` in order and spin them on one executor until Ctrl-C /
     SIGTERM; then each one's on_shutdown() in reverse order (the last started stops first, as the
     launcher stops processes). One class: a node's own process; several: a composed process
     (dmr_bringup.compose). Exit status 2, naming the node, when its parameters are invalid.
 
-    Ctrl-C (SIGINT, as the launcher stops a node) is a shutdown, as SIGTERM is, not a
-    KeyboardInterrupt: rclpy's handler, which init chains to the Python one set here, wakes the
-    executor and shuts the context down, and the callback running then finishes first. Raised
-    inside a callback, the KeyboardInterrupt had cut the recorder's batch short: the run's last
-    messages, taken and not yet written, were missing from the bag."""
-    previous_sigint = signal.signal(signal.SIGINT, lambda *_: None)
-    rclpy.init(args=args)
+    Ctrl-C (SIGINT, as the launcher stops a node) and SIGTERM stop the spin between two callbacks
+    (within STOP_POLL), with the context still up: the callback running when the signal came
+    finishes, its publishes included, and on_shutdown() can still publish. rclpy's own handlers
+    raised a KeyboardInterrupt wherever Python was, and shut the context down at once: inside the
+    recorder's poll that dropped the batch in hand (the run's last messages missing from the bag),
+    and the bridge's voltage for a frame it had just written failed to publish."""
+    stop = []
+    previous = {s: signal.signal(s, lambda *_: stop.append(True)) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     executor = make_executor()
     nodes = []
     code = 0
@@ -319,24 +325,21 @@ def spin_nodes(classes, args=None) -> int:
         for cls in classes:
             nodes.append(cls())
             executor.add_node(nodes[-1])
-        while rclpy.ok():  # not executor.spin(): the EventsExecutor's never runs a callback in this rclpy
-            executor.spin_once(timeout_sec=1.0)
+        while rclpy.ok() and not stop:  # not executor.spin(): the EventsExecutor's never runs a callback in this rclpy
+            executor.spin_once(timeout_sec=STOP_POLL)
     except ParameterError as exc:
         print(f"[{cls.__name__}] invalid configuration: {exc}", file=sys.stderr, flush=True)
         code = 2
     except ExternalShutdownException:
         pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # a callback cut short by the shutdown (SIGTERM in the middle of a publish): the stop wins
     finally:
         for node in reversed(nodes):
             node.on_shutdown()
             node.destroy_node()
         executor.shutdown(timeout_sec=0.0)
         rclpy.try_shutdown()
-        signal.signal(signal.SIGINT, previous_sigint)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
     return code
 
 

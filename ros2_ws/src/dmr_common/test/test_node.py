@@ -101,11 +101,13 @@ def test_a_node_runs_its_callbacks_and_stops_cleanly_on_either_executor(executor
 
 WORKER = """
 import time
+from std_msgs.msg import Empty
 from dmr_common.node import DMRNode, spin_nodes
 
 class Worker(DMRNode):
     def __init__(self):
         super().__init__("worker")
+        self.out = self.create_publisher(Empty, "worker_out", 1)
         self.create_timer(0.05, self.work, clock=self.steady_clock)
 
     def work(self):
@@ -113,19 +115,23 @@ class Worker(DMRNode):
         end = time.monotonic() + 0.5
         while time.monotonic() < end:  # Python code, where a KeyboardInterrupt would land
             pass
+        self.out.publish(Empty())  # fails on a context already shut down
         print("end", flush=True)
 
     def on_shutdown(self):
+        self.out.publish(Empty())
         print("stopped", flush=True)
 
 raise SystemExit(spin_nodes([Worker]))
 """
 
 
-@pytest.mark.parametrize("executor", ["events", "single"])
-def test_sigint_in_the_middle_of_a_callback_lets_it_finish_then_stops(executor):
-    """SIGINT arrives while a callback runs: the callback ends as it would, then on_shutdown()
-    runs and the process exits 0 (the recorder's batch in hand is written, not cut short)."""
+@pytest.mark.parametrize("executor, signal_name", [("events", "SIGINT"), ("single", "SIGINT"), ("events", "SIGTERM")])
+def test_a_stop_signal_in_the_middle_of_a_callback_lets_it_finish_then_stops(executor, signal_name):
+    """SIGINT or SIGTERM arrives while a callback runs: the callback ends as it would, its
+    publish included, then on_shutdown() runs (and can publish) and the process exits 0 (the
+    recorder's batch in hand is written, not cut short; the bridge's voltage for its last frame
+    is published)."""
     import os
     import signal
     import subprocess
@@ -136,7 +142,7 @@ def test_sigint_in_the_middle_of_a_callback_lets_it_finish_then_stops(executor):
     try:
         first = proc.stdout.readline()
         assert first == "begin\n", first + proc.stdout.read()[-2000:]
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(getattr(signal, signal_name))
         out, _ = proc.communicate(timeout=20)
     finally:
         proc.kill()
