@@ -21,15 +21,17 @@ def launch(tmp_path, *args, domain_offset=0, timeout=240):
     return result, sorted(Path(tmp_path).glob("*.mcap"))
 
 
-def descendant(root: int, module: str) -> int:
-    """The pid of the process below `root` (our own launch) running `python -m module`; never a
-    process of another run on the same machine."""
-    parents, cmdlines = {}, {}
+def _processes(root: int) -> dict:
+    """{pid: (command line parts, scheduling policies of its threads)} of every process below
+    `root` (our own launch); never a process of another run on the same machine."""
+    parents, found = {}, {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
                 parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-                cmdlines[int(entry.name)] = (entry / "cmdline").read_bytes().split(b"\0")
+                # policy: field 41 of stat, the 39th after the command's closing parenthesis
+                policies = {int((t / "stat").read_text().rsplit(")", 1)[1].split()[38]) for t in (entry / "task").iterdir()}
+                found[int(entry.name)] = ((entry / "cmdline").read_bytes().split(b"\0"), policies)
             except (OSError, IndexError, ValueError):  # gone meanwhile
                 continue
 
@@ -40,6 +42,16 @@ def descendant(root: int, module: str) -> int:
                 return True
         return False
 
-    found = [p for p, cmd in cmdlines.items() if module.encode() in cmd and below(p)]
+    return {p: v for p, v in found.items() if below(p)}
+
+
+def descendant(root: int, module: str) -> int:
+    """The pid of the process below `root` running `python -m module`."""
+    found = [p for p, (cmd, _) in _processes(root).items() if module.encode() in cmd]
     assert len(found) == 1, (module, found)
     return found[0]
+
+
+def thread_policies(root: int) -> dict:
+    """{pid: the scheduling policies of its threads} of `root`'s processes below it."""
+    return {p: policies for p, (_, policies) in _processes(root).items()}

@@ -20,14 +20,16 @@ from dmr_common.topics import (
     WHEEL_TORQUE,
     WHEEL_VOLTAGE,
 )
-from graph_run import DOMAIN, descendant, launch, launch_cmd
+from graph_run import DOMAIN, descendant, launch, launch_cmd, thread_policies
 
 from dmr_bringup.analysis import bag_metrics, load, send_times, series
 from dmr_bringup.bag import read_messages
 from dmr_bringup.closed_loop import simulate
-from dmr_bringup.graph import outputs
+from dmr_bringup.graph import nodes_for, outputs
 from dmr_bringup.recorder import PERIODIC_TOPICS
 from dmr_bringup.scenario import load_scenario
+
+GRAPH_PROCESSES = len(nodes_for(False, record=True, view=False))  # a launch_cmd run's node processes
 
 
 def kill_mid_run(tmp_path, domain_offset, module, after):
@@ -43,6 +45,8 @@ def kill_mid_run(tmp_path, domain_offset, module, after):
     assert out and out[-1].startswith("dmr: started"), "".join(out)[-3000:]
     time.sleep(after)
     assert proc.poll() is None, "".join(out) + proc.stdout.read()[-3000:]
+    policies = thread_policies(proc.pid)
+    assert len(policies) == GRAPH_PROCESSES and set().union(*policies.values()) == {os.SCHED_OTHER}, policies  # real time: no SCHED_BATCH
     os.kill(descendant(proc.pid, module), signal.SIGKILL)
     rest, _ = proc.communicate(timeout=120)
     return proc.returncode, "".join(out) + rest, sorted(Path(tmp_path).glob("*.mcap"))[0]
@@ -101,6 +105,37 @@ def test_lockstep_is_the_same_run_while_both_cores_are_busy(fast_runs, tmp_path)
         loaded = [data for _, _, data, _ in read_messages(bags[0], [topic.name])]
         quiet = [data for _, _, data, _ in read_messages(fast_runs[0][1], [topic.name])]
         assert len(loaded) == 51 and loaded == quiet[:51], topic.name  # periods 0..50, none lost, none different
+
+
+def test_ctrl_c_in_lockstep_stops_a_graph_that_ran_under_sched_batch_with_every_period_in_the_bag(tmp_path):
+    """--fast: the launcher and every thread of its nodes under SCHED_BATCH (launcher.lockstep_policy).
+    Ctrl-C to the launcher mid-run: it stops its nodes (SIGINT each), exits 0, and the bag holds
+    every period up to the last, on every step of the loop (a KeyboardInterrupt inside the
+    recorder's poll had dropped the batch it was writing)."""
+    proc = subprocess.Popen(
+        launch_cmd(tmp_path, 11, "--fast", "--duration", "600"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    out = []
+    for line in proc.stdout:
+        out.append(line)
+        if line.startswith("dmr: started"):
+            break
+    time.sleep(1.0)
+    policies = thread_policies(proc.pid)
+    proc.send_signal(signal.SIGINT)
+    rest, _ = proc.communicate(timeout=60)
+    text = "".join(out) + rest
+    assert proc.returncode == 0 and "dmr: interrupted" in text and "Exception" not in text, text[-3000:]
+    assert len(policies) == GRAPH_PROCESSES and set().union(*policies.values()) == {os.SCHED_BATCH}, policies
+    (bag,) = tmp_path.glob("*.mcap")
+    loop = [t.name for t in (VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE)]  # each answers the one before
+    periods = {t: sorted(stamps) for t, stamps in send_times(bag, loop).items()}
+    assert len(periods[loop[0]]) > 20, periods
+    for k, topic in enumerate(loop):  # period 0 on, none missing; the stop may have cut the last one short
+        stamps = periods[topic]
+        assert stamps == [j * 100_000_000 for j in range(len(stamps))], (topic, stamps[-5:])
+        assert k == 0 or len(stamps) >= len(periods[loop[k - 1]]) - 1, (topic, {t: len(v) for t, v in periods.items()})
+    # (the truth may run ahead: dmr_sim steps on while the bridge, stopped first, is gone)
 
 
 def test_lockstep_has_one_voltage_and_one_reference_per_period(fast_runs):

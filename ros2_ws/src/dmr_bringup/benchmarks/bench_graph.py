@@ -7,9 +7,10 @@
    the serial port), each stamped with the pose's stamp; in lockstep, the wall time from a
    period's /clock to each of those.
 3. Recorder drops at the graph's full rate: messages per periodic topic against the periods run.
-   Each of 1.-3. three times: one process per node on rclpy's SingleThreadedExecutor (the
-   baseline, DMR_EXECUTOR=single), the same on the EventsExecutor (the default), and every node
-   composed in one process (`--compose`).
+   Each of 1.-3. four times: one process per node on rclpy's SingleThreadedExecutor under
+   SCHED_OTHER (the baseline, DMR_EXECUTOR=single DMR_FAST_SCHED=normal), the same on the
+   EventsExecutor, then under SCHED_BATCH in --fast (the default: launcher.lockstep_policy),
+   and every node composed in one process (`--compose`).
 4. The live view's cost: the same --fast run without the viewer (--no-view), with it, with a
    WebSocket client reading every channel, and with one that subscribes to every channel and
    never reads; wall time against the run without the viewer (goal: within 10 %), and the CPU
@@ -146,8 +147,9 @@ def main(argv=None):
 
 
 PROCESS_MODES = (
-    ("one process per node, SingleThreadedExecutor (baseline)", (), {"DMR_EXECUTOR": "single"}),
-    ("one process per node, EventsExecutor", (), {}),
+    ("one process per node, SingleThreadedExecutor, SCHED_OTHER (baseline)", (), {"DMR_EXECUTOR": "single", "DMR_FAST_SCHED": "normal"}),
+    ("one process per node, EventsExecutor, SCHED_OTHER", (), {"DMR_FAST_SCHED": "normal"}),
+    ("one process per node, EventsExecutor, SCHED_BATCH (default)", (), {}),
     ("composed, EventsExecutor", ("--compose",), {}),
 )
 

@@ -12,7 +12,8 @@ the duration or on Ctrl-C, prints where the bag is and a short metrics summary, 
 non-zero naming the node when a node dies.
 
 --fast: simulated time in lockstep (dmr_sim publishes /clock and waits for each command), as
-fast as the graph goes; every node uses stamps, not arrival order, so runs repeat.
+fast as the graph goes; every node uses stamps, not arrival order, so runs repeat. Its processes
+run under SCHED_BATCH (`lockstep_policy`).
 
 --respawn NODE,...: those nodes are started again `--respawn-delay` s after they die (a
 respawned recorder writes a new file beside the first, `BAG.respawnN.mcap`); a death of any other
@@ -78,6 +79,23 @@ class Respawn:
     delay: float = 1.0
 
 
+LOCKSTEP_POLICIES = {"batch": os.SCHED_BATCH, "normal": os.SCHED_OTHER}
+
+
+def lockstep_policy() -> int:
+    """--fast: the scheduling policy of the launcher and its nodes (inherited at fork), SCHED_BATCH.
+    A node woken by a message then does not preempt the one that sent it, which ends its publish
+    to every reader and goes back to waiting first: lockstep is bound by throughput, not by any
+    one message's latency. A 60 s run took 0.86x the wall time of one under SCHED_OTHER (16
+    alternated rounds on 2 cores, 14 faster). Real time keeps SCHED_OTHER, where a woken node
+    should run at once (pose to voltage p99 the same either way, 6 rounds); so does hardware.
+    DMR_FAST_SCHED=normal: SCHED_OTHER in --fast too (`./dmr bench graph` compares them)."""
+    choice = os.environ.get("DMR_FAST_SCHED", "batch")
+    if choice not in LOCKSTEP_POLICIES:
+        raise ValueError(f"DMR_FAST_SCHED={choice!r}: one of {', '.join(LOCKSTEP_POLICIES)}")
+    return LOCKSTEP_POLICIES[choice]
+
+
 def _respawned(name: str, params: dict, count: int) -> dict:
     """A respawned node's parameters: the recorder writes a new file (the killed one stays as it
     is, for `bag recover`); the estimator does not report tracking before it has converged (the
@@ -101,6 +119,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     bag = str(run_dir / f"dmr_{scenario.name}_{stamp}.mcap") if record else None
     work = run_dir / f".run_{stamp}"
     fast = fast and hardware is None
+    policy = lockstep_policy() if fast else None
     firmware = build_firmware(work / "firmware") if robot == "firmware" and hardware is None else None
     params = node_parameters(scenario, fast, str(work / "robot"), bag, hardware, firmware, view)  # a bad scenario stops here
     unknown = sorted(set(respawn.nodes) - set(params))
@@ -125,6 +144,9 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         params["recorder"]["run_config"] = yaml.safe_dump({n: p for n, p in params.items() if n != "recorder"})
 
     code = 0
+    previous_policy = os.sched_getscheduler(0), os.sched_getparam(0)
+    if policy is not None:
+        os.sched_setscheduler(0, policy, os.sched_param(0))
     rclpy.init()
     node = rclpy.create_node(f"dmr_launcher_{os.getpid()}")
     sim_now = [0.0]
@@ -220,6 +242,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         signal.signal(signal.SIGINT, previous)
         node.destroy_node()
         rclpy.try_shutdown()
+        os.sched_setscheduler(0, *previous_policy)
     supervisor.tidy(code)
     if bag and Path(bag).exists():
         parts = [_respawned("recorder", {"output": bag}, n)["output"] for n in range(1, supervisor.respawns["recorder"] + 1)]
