@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from dmr_common.topics import (
     CLOCK,
     DIAGNOSTICS,
+    FINISHED,
     FOLLOWER_POSE,
     LEADER_POSE,
     LEADER_TWIST,
@@ -70,7 +71,7 @@ NODES = (
         "dmr_bringup",
         "dmr_sim",
         "dmr_bringup.sim_node",
-        (TRUTH_LEADER, TRUTH_FOLLOWER, CLOCK, DIAGNOSTICS),
+        (TRUTH_LEADER, TRUTH_FOLLOWER, CLOCK, FINISHED, DIAGNOSTICS),
         (START,),
         simulation_only=True,
         ready_line="dmr_sim: serial port",

@@ -26,7 +26,6 @@ death, kill and respawn goes on /diagnostics as `launcher: supervisor`, so the b
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys
@@ -40,10 +39,9 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from dmr_common.conversions import stamp_seconds
 from dmr_common.handshake import Handshake
-from dmr_common.topics import CLOCK, DIAGNOSTICS, FOLLOWER_POSE, LEADER_POSE, START, VELOCITY_ESTIMATE, WHEEL_VOLTAGE
+from dmr_common.topics import CLOCK, DIAGNOSTICS, FINISHED, FOLLOWER_POSE, LEADER_POSE, START, VELOCITY_ESTIMATE
 from geometry_msgs.msg import PoseStamped, TwistWithCovarianceStamped
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
 
 from dmr_estimator.particle_filter import PFConfig
@@ -150,15 +148,17 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     rclpy.init()
     node = rclpy.create_node(f"dmr_launcher_{os.getpid()}")
     sim_now = [0.0]
-    # depth 1: the run loop below reads the newest tick 20 times a second, not every period
-    node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 1)
-    # --fast: the bridge's voltage stamped with the last period's time says that period's messages
-    # are out (it is the last of them the recorder needs); the recorder, stopped last, takes them
-    last_voltage = [-math.inf]
+    tty = sys.stdout.isatty()
+    if fast and (kills or tty):
+        # depth 1: the run loop below reads the newest tick 20 times a second, not every period;
+        # only for a kill's time or the progress line: a reader of every /clock cost this process
+        # about 1 ms of CPU a period (with one of the voltage, which the end was waited for on)
+        node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 1)
+    # --fast: dmr_sim has run the last period, on the bridge's frame for it, which the bridge has
+    # published as it wrote it: the run's messages are out; the recorder, stopped last, takes them
+    finished = threading.Event()
     if fast:
-        node.create_subscription(
-            JointState, WHEEL_VOLTAGE.name, lambda m: last_voltage.__setitem__(0, stamp_seconds(m.header.stamp)), WHEEL_VOLTAGE.qos(1)
-        )
+        node.create_subscription(Empty, FINISHED.name, lambda _: finished.set(), FINISHED.qos())
     start_pub = node.create_publisher(Empty, START.name, START.qos())
     diagnostics_pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name, DIAGNOSTICS.qos())
     handshake = Handshake(node)  # the launcher's own publishers and subscriptions are a party's
@@ -198,12 +198,11 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         if view is not None:
             supervisor.children[supervisor.process_of["viewer"]].announce_view("dmr")
         print(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)", flush=True)
-        tty = sys.stdout.isatty()
         while not interrupted.is_set():
             # 20 times a second, the newest /clock: spinning on every tick cost the launcher 3 ms
             # of CPU per period of a --fast run (a kill is exact anyway: dmr_sim holds its period)
             interrupted.wait(0.05)
-            for _ in range(2):  # one callback a call: the newest /clock and, in --fast, voltage
+            for _ in range(2):  # one callback a call: in --fast, the newest /clock and the end
                 rclpy.spin_once(node, timeout_sec=0)
             elapsed = sim_now[0] if fast else time.monotonic() - t_start
             due = [k for k in kills if elapsed >= k.at]
@@ -221,14 +220,9 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
                 while time.monotonic() < grace:
                     rclpy.spin_once(node, timeout_sec=0.05)
                 raise
-            if fast and elapsed >= scenario.duration:
-                # until the last period's command is out, at most 0.5 s (a fault may have stopped it)
-                deadline = time.monotonic() + 0.5
-                while last_voltage[0] < sim_now[0] - 1e-6 and time.monotonic() < deadline:
-                    rclpy.spin_once(node, timeout_sec=0.01)
             if tty:
                 print(f"\r  t = {elapsed:6.1f} / {scenario.duration:g} s", end="", flush=True)
-            if elapsed >= scenario.duration:
+            if finished.is_set() if fast else elapsed >= scenario.duration:
                 break
         if tty:
             print()

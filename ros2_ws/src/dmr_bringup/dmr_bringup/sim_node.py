@@ -13,6 +13,7 @@ dmr_sim publishes /clock and the truth for t_k, waits for the command frame that
 in answer (its sequence number is k mod 256: a late answer to an earlier period, after a node
 restarted, is applied as the robot would but does not end the wait), then integrates the plant
 over T with it and moves on: as fast as the graph can go, and the same inputs give the same run.
+Past `end_time` it holds, and says so once on /dmr/finished (the launcher's end of the run).
 Before the first period it waits for /dmr/start. The serial link has a thread of its own that
 sleeps on the port's file descriptor: a frame is read the moment it is written, and in lockstep
 the next period starts the moment the last one is integrated (no timer on that path).
@@ -37,9 +38,10 @@ import time
 
 from dmr_common.conversions import seconds_to_stamp, yaw_to_quaternion
 from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
-from dmr_common.topics import CLOCK, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
+from dmr_common.topics import CLOCK, FINISHED, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Empty
 
 from dmr_dynamics.faults import faults_from_json
 from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
@@ -139,8 +141,10 @@ class DMRSim(DMRNode):
         self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
             self.clock_pub = self.publisher(CLOCK)
+            self.finished_pub = self.publisher(FINISHED)
             self.period = 1.0 / cfg["control_rate_hz"]
             self.tick = 0
+            self._finished = False
             self._publish_clock(0.0)
         if not cfg["firmware_elf"]:  # the firmware robot reads its own port
             self._link = threading.Thread(target=self._serial_loop, name="serial link", daemon=True)
@@ -229,6 +233,9 @@ class DMRSim(DMRNode):
         """One period: truth for t_k out, wait for the answer, integrate."""
         t = self.tick * self.period
         if 0 < self.cfg["end_time"] < t - 1e-9:
+            if not self._finished:
+                self._finished = True
+                self.finished_pub.publish(Empty())
             self._stopping.wait(0.05)  # the run is over: hold, so that every run records the same periods
             return
         self._sequences.clear()

@@ -68,6 +68,9 @@ START = Topic("/dmr/start", "std_msgs/msg/Empty", latched=True, periodic=False)
 # the start handshake (dmr_common.handshake): each node's matched publishers and subscriptions;
 # graph plumbing like /rosout, so not one of TOPICS (not recorded, not replayed)
 READY = Topic("/dmr/ready", "diagnostic_msgs/msg/DiagnosticStatus", latched=True, periodic=False)
+# lockstep: dmr_sim has run the last period (end_time), so the run's every message is out: the
+# launcher ends a --fast run on it instead of reading every /clock. Plumbing too, as READY
+FINISHED = Topic("/dmr/finished", "std_msgs/msg/Empty", latched=True, periodic=False)
 
 TOPICS = {
     t.name: t
