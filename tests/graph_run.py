@@ -22,8 +22,8 @@ def launch(tmp_path, *args, domain_offset=0, timeout=240):
 
 
 def _processes(root: int) -> dict:
-    """{pid: (command line parts, scheduling policies of its threads)} of every process below
-    `root` (our own launch); never a process of another run on the same machine."""
+    """{pid: (command line parts, scheduling policies of its threads)} of `root` (our own launch)
+    and every process below it; never a process of another run on the same machine."""
     parents, found = {}, {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
@@ -42,7 +42,7 @@ def _processes(root: int) -> dict:
                 return True
         return False
 
-    return {p: v for p, v in found.items() if below(p)}
+    return {p: v for p, v in found.items() if p == root or below(p)}
 
 
 def descendant(root: int, module: str) -> int:
@@ -53,5 +53,5 @@ def descendant(root: int, module: str) -> int:
 
 
 def thread_policies(root: int) -> dict:
-    """{pid: the scheduling policies of its threads} of `root`'s processes below it."""
+    """{pid: the scheduling policies of its threads} of `root` and its processes below it."""
     return {p: policies for p, (_, policies) in _processes(root).items()}

@@ -29,7 +29,7 @@ from dmr_bringup.graph import nodes_for, outputs
 from dmr_bringup.recorder import PERIODIC_TOPICS
 from dmr_bringup.scenario import load_scenario
 
-GRAPH_PROCESSES = len(nodes_for(False, record=True, view=False))  # a launch_cmd run's node processes
+GRAPH_PROCESSES = 1 + len(nodes_for(False, record=True, view=False))  # a launch_cmd run's launcher and node processes
 
 
 def kill_mid_run(tmp_path, domain_offset, module, after):
@@ -122,11 +122,13 @@ def test_ctrl_c_in_lockstep_stops_a_graph_that_ran_under_sched_batch_with_every_
             break
     time.sleep(1.0)
     policies = thread_policies(proc.pid)
+    launcher = os.sched_getscheduler(proc.pid)  # its main thread: the threads numpy started at import keep theirs
     proc.send_signal(signal.SIGINT)
     rest, _ = proc.communicate(timeout=60)
     text = "".join(out) + rest
     assert proc.returncode == 0 and "dmr: interrupted" in text and "Exception" not in text, text[-3000:]
-    assert len(policies) == GRAPH_PROCESSES and set().union(*policies.values()) == {os.SCHED_BATCH}, policies
+    nodes = [threads for pid, threads in policies.items() if pid != proc.pid]
+    assert launcher == os.SCHED_BATCH and len(nodes) == GRAPH_PROCESSES - 1 and set().union(*nodes) == {os.SCHED_BATCH}, policies
     (bag,) = tmp_path.glob("*.mcap")
     loop = [t.name for t in (VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE)]  # each answers the one before
     periods = {t: sorted(stamps) for t, stamps in send_times(bag, loop).items()}

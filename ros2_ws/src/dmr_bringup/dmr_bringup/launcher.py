@@ -81,7 +81,8 @@ LOCKSTEP_POLICIES = {"batch": os.SCHED_BATCH, "normal": os.SCHED_OTHER}
 
 
 def lockstep_policy() -> int:
-    """--fast: the scheduling policy of the launcher and its nodes (inherited at fork), SCHED_BATCH.
+    """--fast: the scheduling policy of the launcher's main thread (and so of the threads it
+    starts and the node processes it forks, which inherit it), SCHED_BATCH.
     A node woken by a message then does not preempt the one that sent it, which ends its publish
     to every reader and goes back to waiting first: lockstep is bound by throughput, not by any
     one message's latency. A 60 s run took 0.86x the wall time of one under SCHED_OTHER (16
@@ -151,8 +152,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     tty = sys.stdout.isatty()
     if fast and (kills or tty):
         # depth 1: the run loop below reads the newest tick 20 times a second, not every period;
-        # only for a kill's time or the progress line: a reader of every /clock cost this process
-        # about 1 ms of CPU a period (with one of the voltage, which the end was waited for on)
+        # only for a kill's time or the progress line (one reader fewer of dmr_sim's /clock)
         node.create_subscription(Clock, CLOCK.name, lambda m: sim_now.__setitem__(0, stamp_seconds(m.clock)), 1)
     # --fast: dmr_sim has run the last period, on the bridge's frame for it, which the bridge has
     # published as it wrote it: the run's messages are out; the recorder, stopped last, takes them
@@ -222,7 +222,8 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
                 raise
             if tty:
                 print(f"\r  t = {elapsed:6.1f} / {scenario.duration:g} s", end="", flush=True)
-            if finished.is_set() if fast else elapsed >= scenario.duration:
+            over = finished.is_set() if fast else elapsed >= scenario.duration
+            if over:
                 break
         if tty:
             print()
