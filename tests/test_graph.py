@@ -294,6 +294,12 @@ def test_a_positional_scenario_is_never_ignored(tmp_path):
     assert result.returncode == 2 and "two scenarios" in result.stderr and not bags
 
 
+def test_an_unknown_lockstep_policy_is_refused_by_name(tmp_path, monkeypatch):
+    monkeypatch.setenv("DMR_FAST_SCHED", "idle")
+    result, bags = launch(tmp_path, "--fast", domain_offset=5, timeout=60)
+    assert result.returncode == 2 and "DMR_FAST_SCHED='idle': one of batch, normal" in result.stderr and not bags
+
+
 def test_compose_refuses_a_node_that_must_die_alone(tmp_path):
     """A composed node dies with its process: --compose and a respawn or kill of the same node is a
     start-up error, before any node runs; so is a node the run does not have."""
