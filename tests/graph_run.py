@@ -24,14 +24,11 @@ def launch(tmp_path, *args, domain_offset=0, timeout=240):
 def _processes(root: int) -> dict:
     """{pid: (command line parts, scheduling policies of its threads)} of `root` (our own launch)
     and every process below it; never a process of another run on the same machine."""
-    parents, found = {}, {}
+    parents = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
                 parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-                # policy: field 41 of stat, the 39th after the command's closing parenthesis
-                policies = {int((t / "stat").read_text().rsplit(")", 1)[1].split()[38]) for t in (entry / "task").iterdir()}
-                found[int(entry.name)] = ((entry / "cmdline").read_bytes().split(b"\0"), policies)
             except (OSError, IndexError, ValueError):  # gone meanwhile
                 continue
 
@@ -42,7 +39,16 @@ def _processes(root: int) -> dict:
                 return True
         return False
 
-    return {p: v for p, v in found.items() if p == root or below(p)}
+    found = {}
+    for pid in [p for p in parents if p == root or below(p)]:  # only ours: their threads and command lines
+        entry = Path(f"/proc/{pid}")
+        try:
+            # policy: field 41 of stat, the 39th after the command's closing parenthesis
+            policies = {int((t / "stat").read_text().rsplit(")", 1)[1].split()[38]) for t in (entry / "task").iterdir()}
+            found[pid] = ((entry / "cmdline").read_bytes().split(b"\0"), policies)
+        except (OSError, IndexError, ValueError):  # gone meanwhile
+            continue
+    return found
 
 
 def descendant(root: int, module: str) -> int:

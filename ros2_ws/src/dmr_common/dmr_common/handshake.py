@@ -52,9 +52,9 @@ def parse(msg: DiagnosticStatus) -> dict[tuple[str, str], int]:
 class Handshake:
     """The starter's side: collects the reports and says what is not matched yet. The starter
     (its `node`) is a party too, with every publisher and subscription it has when asked (the
-    launcher publishes /dmr/start and reads /clock, replay publishes the bag's topics): one left
-    out would let its match stand in for a party's in a writer's count (the launcher's reader of
-    the bridge's voltage for the estimator's, which then missed period 0's)."""
+    launcher publishes /dmr/start and, in --fast, reads /dmr/finished; replay publishes the bag's
+    topics): one left out would let its match stand in for a party's in a writer's count (the
+    launcher's reader of the bridge's voltage for the estimator's, which then missed period 0's)."""
 
     def __init__(self, node):
         self.reports: dict[str, dict[tuple[str, str], int]] = {}
