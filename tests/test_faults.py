@@ -15,18 +15,30 @@ import numpy as np
 import pytest
 import yaml
 from dmr_common.conversions import stamp_seconds
-from dmr_common.topics import DIAGNOSTICS, LEADER_POSE, REFERENCE, TRACKED_POSES, TRUTH_LEADER, WHEEL_VOLTAGE
+from dmr_common.topics import (
+    DIAGNOSTICS,
+    LEADER_POSE,
+    REFERENCE,
+    TRACKED_POSES,
+    TRUTH_LEADER,
+    VELOCITY_ESTIMATE,
+    WHEEL_TORQUE,
+    WHEEL_VOLTAGE,
+)
 from graph_run import launch
 
 from dmr_bringup.analysis import load, series
+from dmr_bringup.bag import read_messages
 from dmr_bringup.scenario import load_scenario
 
 LINK = (10.5, 14.5)  # packet loss and corruption, 30 % each
 OUTLIER = 15.0  # one leader frame 0.3 m off, heading flipped
 SHORT = (16.0, 0.3)  # leader occluded for ride_through: bridged
 LONG = (17.5, 1.0)  # follower occluded for 1 s: stop, then resume
-CONTROLLER_KILLED = 20.0  # respawned; the lockstep run goes on to FAULTY_END
-FAULTY_END = 24.0
+CONTROLLER_KILLED = 20.0  # respawned, as the bridge; the lockstep run goes on to FAULTY_END
+LOCKSTEP_BRIDGE_KILLED = 22.0
+FAULTY_END = 26.0
+LOCKSTEP_RESPAWN = ("--respawn", "controller,xbee_bridge", "--respawn-delay", "0")  # dmr_sim holds the period whatever it takes
 FAULTS = [
     {"type": "packet_loss", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
     {"type": "corruption", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
@@ -34,6 +46,7 @@ FAULTS = [
     {"type": "occlusion", "at": SHORT[0], "duration": SHORT[1], "body": "leader"},
     {"type": "occlusion", "at": LONG[0], "duration": LONG[1], "body": "follower"},
     {"type": "kill", "at": CONTROLLER_KILLED, "node": "controller"},
+    {"type": "kill", "at": LOCKSTEP_BRIDGE_KILLED, "node": "xbee_bridge"},
 ]
 
 
@@ -57,7 +70,7 @@ def diagnostics(msgs, name):
 @pytest.fixture(scope="module")
 def faulty_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("faulty")
-    result, bags = launch(d, scenario_file(d, FAULTS, duration=FAULTY_END), "--fast", "--respawn", "controller", domain_offset=40)
+    result, bags = launch(d, scenario_file(d, FAULTS, duration=FAULTY_END), "--fast", *LOCKSTEP_RESPAWN, domain_offset=40)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result, bags[0]
 
@@ -150,23 +163,37 @@ def run_start(msgs):
     return stamp - stamp_seconds(ref.points[0].time_from_start)
 
 
-def test_a_killed_controller_in_lockstep_stops_the_robot_and_comes_back(faulty_run):
-    """The dead controller's period runs at 0 V after dmr_sim's frame_timeout (10 s wall), once:
-    the bridge records that period's 0 V (it saw /clock move on without a frame of its own), so
-    the estimator, which steps on the previous period's voltage, is not left waiting for it. The
-    kill lands on its own period on every run: dmr_sim holds that period until the launcher has
-    killed (before, the graph ran on meanwhile and the kill landed 1-3 periods late)."""
+def test_a_killed_controller_or_bridge_in_lockstep_stops_the_robot_for_its_period_and_comes_back(faulty_run):
+    """A dead node's period, and only that one, runs at 0 V: dmr_sim holds it until the launcher
+    has killed, runs it when the launcher says the respawned node is matched both ways, and the
+    next period starts after that (before, the dead period waited out dmr_sim's 10 s
+    frame_timeout, and a respawn slower than that cost a second one). The bridge, the old one or
+    the respawned one, records that period's 0 V when /clock moves on without a frame of its
+    own, so the estimator, which steps on the previous period's voltage, is not left waiting
+    for it (after a bridge kill it was: 10 periods of frame_timeout, 100 s)."""
     result, bag = faulty_run
-    assert 1 <= result.stdout.count("no command frame for t =") <= 2, result.stdout[-3000:]
-    assert "node controller respawned" in result.stdout
+    assert "no command frame" not in result.stdout and "no word from the launcher" not in result.stdout, result.stdout[-3000:]
     s = series(bag)
     u = np.abs(s["u_r"]) + np.abs(s["u_l"])
-    assert u[window(s, CONTROLLER_KILLED - 1.0, CONTROLLER_KILLED)].min() > 0  # driving up to the kill
-    assert u[window(s, CONTROLLER_KILLED, CONTROLLER_KILLED + 0.1)].tolist() == [0.0]  # the kill's own period
-    assert (u[window(s, CONTROLLER_KILLED, CONTROLLER_KILLED + 1.0)] == 0.0).sum() in (1, 2)  # the respawn may miss one
+    for node, killed in (("controller", CONTROLLER_KILLED), ("xbee_bridge", LOCKSTEP_BRIDGE_KILLED)):
+        assert f"node {node} respawned" in result.stdout
+        assert u[window(s, killed - 1.0, killed)].min() > 0, node  # driving up to the kill
+        assert u[window(s, killed, killed + 0.1)].tolist() == [0.0], node  # the kill's own period
+        assert (u[window(s, killed, killed + 1.0)] == 0.0).sum() == 1, node  # the respawned one drives the next
     assert np.all(u[window(s, FAULTY_END - 2.0, FAULTY_END)] > 0)  # controlling again
     error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])
     assert error[window(s, FAULTY_END - 1.0, FAULTY_END)].max() < 0.05
+
+
+def test_a_kill_in_lockstep_is_the_same_run_every_time(faulty_run, tmp_path):
+    """The faulty run again: every fault, the controller's kill and respawn included, gives the
+    same bytes on every data topic (the kill lands on its period, and the dead are dead for that
+    one period, whatever the respawn took)."""
+    result, bags = launch(tmp_path, scenario_file(tmp_path, FAULTS, duration=FAULTY_END), "--fast", *LOCKSTEP_RESPAWN, domain_offset=42)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    for topic in (TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE):
+        a, b = ([data for _, _, data, _ in read_messages(bag, [topic.name])] for bag in (faulty_run[1], bags[0]))
+        assert len(a) == len(b) > 200 and a == b, topic.name
 
 
 @pytest.fixture(scope="module")

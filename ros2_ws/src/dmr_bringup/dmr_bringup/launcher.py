@@ -19,7 +19,9 @@ run under SCHED_BATCH (`lockstep_policy`).
 respawned recorder writes a new file beside the first, `BAG.respawnN.mcap`); a death of any other
 node ends the run. The scenario's `kill` faults are the launcher's: it SIGKILLs the named node
 at that time of the run; in lockstep on that period exactly: dmr_sim holds the period after its
-/clock, before its truth, until the launcher has killed and publishes /dmr/start again. Every
+/clock, before its truth, until the launcher has killed and publishes /dmr/start again, and the
+next period until the respawned nodes are matched both ways and it publishes it once more
+(Handshake.rejoined): the dead are dead for that one period, on every run. Every
 death, kill and respawn goes on /diagnostics as `launcher: supervisor`, so the bag holds it.
 """
 
@@ -198,19 +200,26 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         if view is not None:
             supervisor.children[supervisor.process_of["viewer"]].announce_view("dmr")
         print(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)", flush=True)
+        rejoining = []  # --fast: nodes killed and respawned, for which dmr_sim holds the next period
         while not interrupted.is_set():
             # 20 times a second, the newest /clock: spinning on every tick cost the launcher 3 ms
             # of CPU per period of a --fast run (a kill is exact anyway: dmr_sim holds its period)
             interrupted.wait(0.05)
-            for _ in range(2):  # one callback a call: in --fast, the newest /clock and the end
+            for _ in range(20 if rejoining else 2):  # one callback a call: in --fast, the newest /clock and the end
                 rclpy.spin_once(node, timeout_sec=0)
             elapsed = sim_now[0] if fast else time.monotonic() - t_start
             due = [k for k in kills if elapsed >= k.at]
+            if due and fast:
+                rejoining = [k.node for k in due]
+                handshake.forget(rejoining)  # the peers' counts with the dead still in them
             for kill in due:
                 kills.remove(kill)
                 supervisor.kill(kill.node, wait=2.0 if fast else 0.0)
             if due and fast:
                 start_pub.publish(Empty())  # dmr_sim holds the kill's period until it hears this again
+            elif rejoining and not handshake.rejoined(rejoining):
+                rejoining = []
+                start_pub.publish(Empty())  # and the next period until the respawned nodes hear it
             try:
                 supervisor.check_alive()
                 tell()

@@ -25,8 +25,10 @@ too; `unplug` closes the pty for its duration (the link path disappears) and mak
 at the same path, as a USB adapter pulled and plugged back in. In lockstep a lost, spoiled or
 delayed frame still answers its period (the robot keeps what it applied), so the run goes on;
 and a `kill` (the launcher's) holds its period after /clock, before the truth, until the
-launcher publishes /dmr/start again (it kills on that /clock first): so the node dies before that
-period on every run, not some periods later as the graph ran on.
+launcher publishes /dmr/start again (it kills on that /clock first), and after the step, before
+the next /clock, until the launcher says so once more (the respawned nodes are matched): so a
+killed node is dead for exactly that period on every run, which runs at 0 V if it was one the
+command needs.
 """
 
 from __future__ import annotations
@@ -137,7 +139,8 @@ class DMRSim(DMRNode):
 
         self.pub_leader = self.publisher(TRUTH_LEADER)
         self.pub_follower = self.publisher(TRUTH_FOLLOWER)
-        self._started, self._stopping, self._resumed = threading.Event(), threading.Event(), threading.Event()
+        self._started, self._stopping = threading.Event(), threading.Event()
+        self._words, self._word = 0, threading.Condition()  # the launcher's /dmr/start after the first: a kill's steps
         self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
             self.clock_pub = self.publisher(CLOCK)
@@ -163,7 +166,9 @@ class DMRSim(DMRNode):
 
     def _on_start(self, _msg):
         if self._started.is_set():
-            self._resumed.set()  # the launcher again: a held period goes on
+            with self._word:  # the launcher again: a kill's period goes on
+                self._words += 1
+                self._word.notify_all()
             return
         self.get_logger().info("start")
         self._start = self.plant.t
@@ -245,13 +250,18 @@ class DMRSim(DMRNode):
         def answered():
             return answer in self._sequences or self._spoiled > spoiled_before or self.unplugged
 
-        self._resumed.clear()
+        kill = bool(self.holds) and self.fault_time() >= self.holds[0] - 1e-9
+        killed, back = self._words + 1, self._words + 2  # the launcher's words for a kill's period
         self._publish_clock(t)
-        if self.holds and self.fault_time() >= self.holds[0] - 1e-9:
-            self._hold(t)
+        if kill:
+            while self.holds and self.fault_time() >= self.holds[0] - 1e-9:
+                self.holds.pop(0)
+            self._await_word(killed, t, "held for a kill")
         self._publish_truth(t)
         deadline = time.monotonic() + self.cfg["frame_timeout"]
         while not answered() and not self._stopping.is_set():
+            if kill and self._words >= back:
+                break  # the killed nodes are back, and nobody answered their period: it runs at 0 V
             self._poll(0.05)  # wakes as soon as the port has bytes
             if time.monotonic() > deadline:
                 self.get_logger().error(
@@ -263,14 +273,19 @@ class DMRSim(DMRNode):
         voltage = self.emulator.applied_voltage if answered() else (0.0, 0.0)
         self._advance(self.period, voltage)
         self.tick += 1
+        if kill:
+            self._await_word(back, t, "the killed nodes not back")
 
-    def _hold(self, t):
-        """A kill's period: its /clock is out, its truth not yet, until the launcher (which kills on
-        that /clock) publishes /dmr/start again; at most frame_timeout, the one wall-clock rule."""
-        while self.holds and self.fault_time() >= self.holds[0] - 1e-9:
-            self.holds.pop(0)
-        if not self._resumed.wait(self.cfg["frame_timeout"]):
-            self.get_logger().error(f"t = {t:.2f} s: held for a kill, no word from the launcher within frame_timeout: going on")
+    def _await_word(self, n, t, what):
+        """A kill's period waits for the launcher twice, each time at most frame_timeout (the one
+        wall-clock rule): after its /clock, before its truth, until the launcher (which kills on
+        that /clock) has killed; after its step, before the next /clock, until the respawned nodes
+        are matched both ways. So the dead are dead for exactly that period, on every run, and
+        the next one starts when they can hear it (without the second word, it waited out
+        frame_timeout, and then once more when the respawn took longer)."""
+        with self._word:
+            if not self._word.wait_for(lambda: self._words >= n or self._stopping.is_set(), self.cfg["frame_timeout"]):
+                self.get_logger().error(f"t = {t:.2f} s: {what}, no word from the launcher within frame_timeout: going on")
 
     # ------------------------------------------------------------------ output
     def _publish_truth_now(self):
@@ -328,6 +343,8 @@ class DMRSim(DMRNode):
 
     def on_shutdown(self):
         self._stopping.set()
+        with self._word:
+            self._word.notify_all()  # a kill's period waiting for the launcher
         if hasattr(self, "_link"):
             self._link.join(timeout=2.0)
         self.port.close()

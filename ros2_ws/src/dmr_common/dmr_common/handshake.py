@@ -59,13 +59,54 @@ class Handshake:
     def __init__(self, node):
         self.reports: dict[str, dict[tuple[str, str], int]] = {}
         self.node = node
+        self._peers: dict[tuple[str, str, str], list[int]] = {}  # (party, IN|OUT, topic) -> [at the kill, lowest since]
         self._sub = node.create_subscription(DiagnosticStatus, READY.name, self._on, READY.qos(100))
 
     def _on(self, msg):
         try:
             self.reports[msg.name] = parse(msg)
         except ValueError:
-            pass  # not one of ours
+            return  # not one of ours
+        self._note_lowest(msg.name, self.reports[msg.name])
+
+    def _note_lowest(self, party, matched):
+        for (p, d, t), seen in self._peers.items():
+            if p == party and (d, t) in matched:
+                seen[1] = min(seen[1], matched[(d, t)])
+
+    def _parties(self):
+        return {**self.reports, "(starter)": counts(self.node.publishers, self.node.subscriptions)}
+
+    def forget(self, names):
+        """At a kill of `names`: their reports go (a respawn reports anew), and each peer's count
+        on their topics is kept as it is now, the dead in it, for rejoined()."""
+        old = {key for n in names for key in self.reports.pop(n, {})}
+        self._peers = {
+            (party, d, t): [n, n]
+            for party, matched in self._parties().items()
+            if party not in names
+            for (d, t), n in matched.items()
+            if (IN if d == OUT else OUT, t) in old
+        }
+
+    def rejoined(self, names) -> list[str]:
+        """What keeps the respawned `names` from being matched both ways again (nothing: back),
+        one line per gap. Their own new reports by the gap rule; and each peer's count on their
+        topics must hold the new node besides the dead one, whose endpoints stay matched at the
+        peers until Fast DDS's lease runs out (20 s by default): one more than at the kill or,
+        if it fell below that meanwhile (the lease ran out), back to it."""
+        parties = self._parties()
+        self._note_lowest("(starter)", parties["(starter)"])
+        out = [f"{n}: no report yet" for n in names if n not in self.reports]
+        out += [g for g in gaps(parties) if g.partition(":")[0] in names]
+        for (party, d, t), (at_kill, lowest) in self._peers.items():
+            expired = lowest < at_kill
+            need = at_kill if expired else at_kill + 1
+            n = parties.get(party, {}).get((d, t), 0)
+            if n < need:
+                dead = "the dead one's lease ran out" if expired else "the dead one's still counted"
+                out.append(f"{party}: {n} of {need} {'publishers' if d == IN else 'subscribers'} on {t} ({dead})")
+        return out
 
     def unmatched(self, names) -> list[str]:
         """What stops the start of a run of the nodes `names` (nothing: go), one line per gap."""

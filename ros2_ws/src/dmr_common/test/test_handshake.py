@@ -41,3 +41,37 @@ def test_the_starters_every_publisher_and_subscription_is_a_party(ros):
     ros.create_publisher(DiagnosticStatus, "/dmr_test/start", 1)  # and its publishers: nobody subscribes yet
     handshake.reports["sim"] = {(IN, "/dmr_test/start"): 1}
     assert "(starter): 0 of 1 subscribers on /dmr_test/start" in handshake.unmatched(["bridge", "sim"])
+
+
+def test_a_respawned_node_is_back_when_its_peers_count_it_besides_the_dead_one(ros):
+    """After a kill, the dead node's endpoints stay matched at its peers until Fast DDS's lease
+    runs out (20 s): a peer's count at the kill holds the dead one, so the same count after the
+    respawn does not say the new node is matched. Back: the new node's own report has matched
+    everything, and each peer counts one more than at the kill, or, if its count fell
+    meanwhile (the lease ran out), as many as at the kill."""
+    from dmr_common.handshake import Handshake
+
+    handshake = Handshake(ros)
+    for name, matched in (
+        ("controller", {(IN, "/dmr_test/estimate"): 1, (OUT, "/dmr_test/torque"): 1}),
+        ("estimator", {(OUT, "/dmr_test/estimate"): 2}),  # the controller and the recorder
+        ("bridge", {(IN, "/dmr_test/torque"): 1}),
+    ):
+        handshake._on(report(name, matched))
+    handshake.forget(["controller"])
+    assert "controller" not in handshake.reports
+    assert handshake.rejoined(["controller"]) == [
+        "controller: no report yet",
+        "estimator: 2 of 3 subscribers on /dmr_test/estimate (the dead one's still counted)",
+        "bridge: 1 of 2 publishers on /dmr_test/torque (the dead one's still counted)",
+    ]
+    handshake._on(report("controller", {(IN, "/dmr_test/estimate"): 1, (OUT, "/dmr_test/torque"): 1}))  # the new one's side
+    assert handshake.rejoined(["controller"]) == [
+        "estimator: 2 of 3 subscribers on /dmr_test/estimate (the dead one's still counted)",
+        "bridge: 1 of 2 publishers on /dmr_test/torque (the dead one's still counted)",
+    ]
+    handshake._on(report("estimator", {(OUT, "/dmr_test/estimate"): 3}))  # the new reader matched, the dead still in
+    handshake._on(report("bridge", {(IN, "/dmr_test/torque"): 0}))  # the dead writer's lease ran out ...
+    assert handshake.rejoined(["controller"]) == ["bridge: 0 of 1 publishers on /dmr_test/torque (the dead one's lease ran out)"]
+    handshake._on(report("bridge", {(IN, "/dmr_test/torque"): 1}))  # ... and the new one matched
+    assert handshake.rejoined(["controller"]) == []

@@ -111,11 +111,15 @@ class XBeeBridge(DMRNode):
         the frame sent for it or, with none within its frame_timeout, at 0 V. A period without
         a frame from here therefore ran at 0 V: published as such, because the estimator steps
         on the voltage of the previous period and would otherwise wait for it (10 periods of
-        dmr_sim's 10 s frame_timeout after the controller was killed)."""
-        if not self.cfg["sync_stamps"] or self._last_period is None:
+        dmr_sim's 10 s frame_timeout after the controller was killed). A bridge respawned after a
+        kill starts with nothing sent: its first /clock follows the kill's period, which no
+        bridge answered (dmr_sim holds it until the launcher has killed), so that one ran at 0 V
+        too; before, the estimator waited for its voltage 10 periods of frame_timeout."""
+        if not self.cfg["sync_stamps"]:
             return
         previous = stamp_seconds(msg.clock) - self.period
-        if previous - self._last_period > 0.5 * self.period:
+        last = self._last_period if self._last_period is not None else -self.period  # nothing sent: before period 0
+        if previous - last > 0.5 * self.period:
             self._last_period = previous
             self._publish_voltage(seconds_to_stamp(previous), 0.0, 0.0)
 
