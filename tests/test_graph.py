@@ -229,6 +229,8 @@ def test_real_time_mode_runs_at_10_hz_on_the_link(tmp_path):
     result, bags = launch(tmp_path, "trial2_lane_change", "--duration", "6", domain_offset=2)  # the scenario as a positional
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "dmr: started trial2_lane_change" in result.stdout and "trial2_lane_change" in bags[0].name
+    # the controller stops with the bridge: stopped after it, it read the bridge's stop as a link down
+    assert "no wheel voltage from the bridge" not in result.stdout, result.stdout[-3000:]
     messages = load(bags[0])
     planned, started = messages["/dmr/trajectory"][0][0], messages["/dmr/reference"][0][0]
     assert 0 < started - planned < 30.0  # stamped when planned (before the reference starts), on the run's clock

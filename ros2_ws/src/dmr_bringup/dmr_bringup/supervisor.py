@@ -23,6 +23,7 @@ from collections import Counter
 from pathlib import Path
 
 import yaml
+from dmr_common.topics import DIAGNOSTICS
 
 from .graph import BY_NAME, NodeSpec
 
@@ -191,16 +192,21 @@ class Supervisor:
                 self.on_event("warn", f"node {name} respawned (pid {child.popen.pid}, respawn {self.respawns[name]})")
 
     def stop_all(self):
-        """The last started first (the bridge: its 0 V frames), the first started last (the
-        recorder: it records the stop), the rest at once between them."""
+        """The last started first (the bridge: its 0 V frames), and with it the nodes that read
+        what it publishes (the controller, to which a bridge gone quiet is a link down: it said
+        so at the end of every real-time run); the first started last (the recorder: it records
+        the stop); the rest at once between them."""
         children = list(reversed(self.children.values()))
-        if children:
-            children[0].stop()
+        if not children:
+            return
         middle = children[1:-1]
-        for child in middle:
-            child.interrupt()
-        for child in middle:
-            child.wait()
+        outputs = {t.name for s in children[0].specs for t in s.publishes if t is not DIAGNOSTICS}
+        readers = [c for c in middle if any(t.name in outputs for s in c.specs for t in s.subscribes)]
+        for group in ([children[0], *readers], [c for c in middle if c not in readers]):
+            for child in group:
+                child.interrupt()
+            for child in group:
+                child.wait()
         if len(children) > 1:
             children[-1].stop()
 
