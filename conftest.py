@@ -52,7 +52,11 @@ REAL_TIME_TESTS = (
     "ros2_ws/src/dmr_bringup/test/test_benchmark.py::test_graph_cell_agrees_with_the_library",
     "ros2_ws/src/dmr_bringup/test/test_replay.py",
     "ros2_ws/src/dmr_xbee_bridge/test/test_bridge_over_pty.py",
-    "tests/test_faults.py",
+    # the real-time run's (its lockstep runs go beside the others)
+    "tests/test_faults.py::test_unplug_stops_the_robot_and_the_bridge_reconnects",
+    "tests/test_faults.py::test_a_killed_estimator_stops_the_robot_and_comes_back",
+    "tests/test_faults.py::test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers",
+    "tests/test_faults.py::test_a_killed_bridge_stops_the_robot_and_comes_back",
     "tests/test_firmware.py",
     "tests/test_graph.py",
     "tests/test_hardware_mode.py",
@@ -62,6 +66,19 @@ REAL_TIME_TESTS = (
 
 def _real_time(nodeid: str) -> bool:
     return any(nodeid == entry or nodeid.startswith(entry + "::") for entry in REAL_TIME_TESTS)
+
+
+def pytest_configure(config):
+    """An entry of REAL_TIME_TESTS that names no test (one renamed) would send that test to the
+    niced worker without a word."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    stale = []
+    for entry in REAL_TIME_TESTS:
+        path, _, test = entry.partition("::")
+        if not os.path.exists(os.path.join(here, path)) or (test and f"def {test}(" not in open(os.path.join(here, path)).read()):
+            stale.append(entry)
+    if stale:
+        raise pytest.UsageError(f"conftest.py REAL_TIME_TESTS names no test: {', '.join(stale)}")
 
 
 # The CPU goes to the real-time tests first, as a robot's computer gives it to its control loop:
@@ -80,14 +97,18 @@ def pytest_runtest_setup(item):
 
 def pytest_xdist_make_scheduler(config, log):
     """Load scheduling with REAL_TIME_TESTS as one work unit (xdist's own loadgroup marks do not
-    reach its scheduler under pytest 9: it rewrites a node id attribute pytest no longer reads)."""
+    reach its scheduler under pytest 9: it rewrites a node id attribute pytest no longer reads),
+    and the rest of a whole-graph test file as another (its graph runs are module fixtures: split
+    over both workers, each would run them)."""
     if config.getvalue("dist") != "load":
         return None
     from xdist.scheduler import LoadScopeScheduling
 
     class RealTimeTogether(LoadScopeScheduling):
         def _split_scope(self, nodeid):
-            return "real time" if _real_time(nodeid) else nodeid
+            if _real_time(nodeid):
+                return "real time"
+            return nodeid.split("::")[0] if nodeid.startswith("tests/") else nodeid
 
     return RealTimeTogether(config, log)
 

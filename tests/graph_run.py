@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 DOMAIN = int(os.environ["DMR_TEST_GRAPH_DOMAIN"])  # the graph tests' first domain (conftest.py); each launch adds to it
+CLEAN_LOCKSTEP = ("--fast", "--duration", "20")  # the clean lockstep run that graph tests compare against
 
 
 def launch_cmd(tmp_path, domain_offset, *args, view=False):

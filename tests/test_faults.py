@@ -2,10 +2,10 @@
 where they happen (vicon_sim, dmr_sim's plant and link, the launcher's kill), real processes,
 real topics, a real pty.
 
-One lockstep run holds the mocap and link faults, at times apart, against the clean lockstep
-run of the same scenario and seed (tests/conftest.py's fixture: every period before the first
-fault is byte-identical). One real-time run holds an unplugged port, a killed estimator and a
-killed recorder, both respawned.
+One lockstep run holds the mocap and link faults and two kills, at times apart, against the
+clean lockstep run of the same scenario and seed (every period before the first fault is
+byte-identical), and a second run of it against the first. One real-time run holds an unplugged
+port, a killed estimator, a killed recorder and a killed bridge, all respawned.
 """
 
 import subprocess
@@ -25,7 +25,7 @@ from dmr_common.topics import (
     WHEEL_TORQUE,
     WHEEL_VOLTAGE,
 )
-from graph_run import launch
+from graph_run import CLEAN_LOCKSTEP, launch
 
 from dmr_bringup.analysis import load, series
 from dmr_bringup.bag import read_messages
@@ -80,6 +80,16 @@ def faulty(faulty_run):
     return faulty_run[1]
 
 
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    """The clean lockstep run, as tests/conftest.py's fast_runs[0]: that fixture's tests run on
+    the real-time worker, these lockstep ones on the other (conftest.py, REAL_TIME_TESTS)."""
+    d = tmp_path_factory.mktemp("clean")
+    result, bags = launch(d, *CLEAN_LOCKSTEP, domain_offset=43)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return bags[0]
+
+
 def voltage_steps(s):
     u = np.stack([s["u_r"], s["u_l"]])
     return s["t"][1:], np.abs(np.diff(u, axis=1)).sum(axis=0)
@@ -99,15 +109,15 @@ def e_rms(s, mask):
     return float(np.sqrt(np.mean((s["x"] - s["x_d"])[mask] ** 2 + (s["y"] - s["y_d"])[mask] ** 2)))
 
 
-def test_before_the_first_fault_the_run_is_the_clean_run(faulty, fast_runs):
-    clean = series(fast_runs[0][1])
+def test_before_the_first_fault_the_run_is_the_clean_run(faulty, clean):
+    clean = series(clean)
     s = series(faulty)
     before = window(s, 0.0, LINK[0])
     assert before.sum() >= 100 and np.array_equal(s["u_r"][before], clean["u_r"][window(clean, 0.0, LINK[0])])
 
 
-def test_packet_loss_and_corruption_cost_at_most_twice_the_clean_tracking_error(faulty, fast_runs):
-    clean, s = series(fast_runs[0][1]), series(faulty)
+def test_packet_loss_and_corruption_cost_at_most_twice_the_clean_tracking_error(faulty, clean):
+    clean, s = series(clean), series(faulty)
     during, during_clean = window(s, LINK[0], LINK[1] + 0.5), window(clean, LINK[0], LINK[1] + 0.5)
     assert e_rms(s, during) <= 2.0 * e_rms(clean, during_clean) + 0.002, (e_rms(s, during), e_rms(clean, during_clean))
     sim = diagnostics(load(faulty), "dmr_sim")[-1][1]
@@ -115,7 +125,7 @@ def test_packet_loss_and_corruption_cost_at_most_twice_the_clean_tracking_error(
     assert sim["corrupted_frames_applied"] == "0"  # a corrupted frame never applies a voltage
 
 
-def test_an_outlier_frame_never_reaches_the_torque(faulty, fast_runs):
+def test_an_outlier_frame_never_reaches_the_torque(faulty, clean):
     msgs = load(faulty)
     raw = dict(msgs[LEADER_POSE.name])
     tracked = dict(msgs[TRACKED_POSES.name])
@@ -124,14 +134,14 @@ def test_an_outlier_frame_never_reaches_the_torque(faulty, fast_runs):
     off = np.hypot(raw[at].pose.position.x - truth[at].pose.pose.position.x, raw[at].pose.position.y - truth[at].pose.pose.position.y)
     used = tracked[at].poses[0].position
     assert off > 0.25 and np.hypot(used.x - truth[at].pose.pose.position.x, used.y - truth[at].pose.pose.position.y) < 0.02
-    s, clean = series(faulty), series(fast_runs[0][1])
+    s, clean = series(faulty), series(clean)
     t, steps = voltage_steps(s)
     ordinary = ordinary_step(clean)
     near = (t >= OUTLIER) & (t < OUTLIER + 0.5)
     assert steps[near].max() <= ordinary, (steps[near], ordinary)
 
 
-def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(faulty, fast_runs):
+def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(faulty, clean):
     msgs = load(faulty)
     tracked = dict(msgs[TRACKED_POSES.name])
     s = series(faulty)
@@ -148,7 +158,7 @@ def test_a_short_occlusion_is_ridden_through_and_a_long_one_stops_then_resumes(f
     t, steps = voltage_steps(s)
     # no jump at the resume: from 0 V to the law's command at once would be a step of several volts;
     # ramped, the steps are those of ordinary tracking (within a quarter: the catch-up is tracking too)
-    assert steps[(t >= LONG[0] + LONG[1]) & (t < CONTROLLER_KILLED)].max() <= 1.25 * ordinary_step(series(fast_runs[0][1]))
+    assert steps[(t >= LONG[0] + LONG[1]) & (t < CONTROLLER_KILLED)].max() <= 1.25 * ordinary_step(series(clean))
 
 
 RECORDER_KILLED = 18.0  # 4 s before the bridge (under load a respawned recorder's readers matched some writers 2-4 s late)
