@@ -51,6 +51,7 @@ GRAPH = {
     "unplug 1 s": ({"type": "unplug", "at": AT, "duration": 1.0}, ()),
     "kill estimator (respawned)": ({"type": "kill", "at": AT, "node": "estimator"}, ("--respawn", "estimator")),
     "kill controller (respawned)": ({"type": "kill", "at": AT, "node": "controller"}, ("--respawn", "controller")),
+    "kill xbee_bridge (respawned)": ({"type": "kill", "at": AT, "node": "xbee_bridge"}, ("--respawn", "xbee_bridge")),
 }
 
 
