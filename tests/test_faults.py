@@ -8,6 +8,7 @@ byte-identical), and a second run of it against the first. One real-time run hol
 port, a killed estimator, a killed recorder and a killed bridge, all respawned.
 """
 
+import math
 import subprocess
 import sys
 
@@ -37,7 +38,8 @@ SHORT = (16.0, 0.3)  # leader occluded for ride_through: bridged
 LONG = (17.5, 1.0)  # follower occluded for 1 s: stop, then resume
 CONTROLLER_KILLED = 20.0  # respawned, as the bridge; the lockstep run goes on to FAULTY_END
 LOCKSTEP_BRIDGE_KILLED = 22.0
-FAULTY_END = 26.0
+LOCKSTEP_CUT = (23.5, 0.8)  # an unplug: in lockstep a cut of the link, 8 frames
+FAULTY_END = 28.0
 LOCKSTEP_RESPAWN = ("--respawn", "controller,xbee_bridge", "--respawn-delay", "0")  # dmr_sim holds the period whatever it takes
 FAULTS = [
     {"type": "packet_loss", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
@@ -47,6 +49,7 @@ FAULTS = [
     {"type": "occlusion", "at": LONG[0], "duration": LONG[1], "body": "follower"},
     {"type": "kill", "at": CONTROLLER_KILLED, "node": "controller"},
     {"type": "kill", "at": LOCKSTEP_BRIDGE_KILLED, "node": "xbee_bridge"},
+    {"type": "unplug", "at": LOCKSTEP_CUT[0], "duration": LOCKSTEP_CUT[1]},
 ]
 
 
@@ -195,8 +198,22 @@ def test_a_killed_controller_or_bridge_in_lockstep_stops_the_robot_for_its_perio
     assert error[window(s, FAULTY_END - 1.0, FAULTY_END)].max() < 0.05
 
 
+def test_an_unplug_in_lockstep_cuts_the_link_for_its_duration(faulty_run):
+    """In lockstep an unplug loses every frame for its duration, each still answering its period
+    (the robot's watchdog stops it), and the port stays: its disappearance and the bridge's
+    reopen ran on the wall clock, and the period after the port came back lost its frame or not
+    as they raced (a frame_timeout of 10 s when it did, and two runs that differed)."""
+    result, bag = faulty_run
+    assert "unplugging the robot's serial port" not in result.stdout
+    sim = {round(t): values for t, values, _ in diagnostics(load(bag), "dmr_sim")}  # at 1 Hz of simulated time
+    before, after = sim[math.floor(LOCKSTEP_CUT[0])], sim[math.ceil(sum(LOCKSTEP_CUT))]
+    assert int(after["frames_lost"]) - int(before["frames_lost"]) == round(LOCKSTEP_CUT[1] * 10)
+    assert int(after["watchdog_stops"]) - int(before["watchdog_stops"]) == 1
+    assert sim[math.ceil(LOCKSTEP_CUT[0])]["unplugged"] == "True" and after["unplugged"] == "False"
+
+
 def test_a_kill_in_lockstep_is_the_same_run_every_time(faulty_run, tmp_path):
-    """The faulty run again: every fault, the controller's kill and respawn included, gives the
+    """The faulty run again: every fault, the kills and respawns and the unplug included, gives the
     same bytes on every data topic (the kill lands on its period, and the dead are dead for that
     one period, whatever the respawn took)."""
     result, bags = launch(tmp_path, scenario_file(tmp_path, FAULTS, duration=FAULTY_END), "--fast", *LOCKSTEP_RESPAWN, domain_offset=42)

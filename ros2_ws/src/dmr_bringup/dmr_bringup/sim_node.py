@@ -22,8 +22,10 @@ Faults (`faults`: a JSON list of the scenario's robot and link faults, times fro
 the plant's (wheel_slip, stall, battery_sag, push) and the link's, which the emulator applies to
 what it receives (packet_loss, corruption, link_latency) on this node's clock, its watchdog
 too; `unplug` closes the pty for its duration (the link path disappears) and makes a new one
-at the same path, as a USB adapter pulled and plugged back in. In lockstep a lost, spoiled or
-delayed frame still answers its period (the robot keeps what it applied), so the run goes on;
+at the same path, as a USB adapter pulled and plugged back in (in lockstep it cuts the link
+instead: every frame lost for its duration, as the robot sees an unplugged radio; the bridge's
+reopen is a wall-clock matter, for real time). In lockstep a lost, spoiled or delayed frame
+still answers its period (the robot keeps what it applied), so the run goes on;
 and a `kill` (the launcher's) holds its period after /clock, before the truth, until the
 launcher publishes /dmr/start again (it kills on that /clock first), and after the step, before
 the next /clock, until the launcher says so once more (the respawned nodes are matched): so a
@@ -49,7 +51,7 @@ from dmr_dynamics.faults import faults_from_json
 from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
 from dmr_dynamics.plant import PLANT_FAULTS, Plant, PlantEffects
 from dmr_xbee_bridge import protocol as P
-from dmr_xbee_bridge.robot_emulator import LINK_FAULTS, PtyPort, RobotEmulator, SerialPort, Unplug
+from dmr_xbee_bridge.robot_emulator import LINK_FAULTS, PacketLoss, PtyPort, RobotEmulator, SerialPort, Unplug
 
 from .firmware_robot import AVR_LAG_LIMIT, AVR_LAGGING, FirmwareRobot
 from .scenario import PROCESS_FAULTS, Kill
@@ -109,8 +111,14 @@ class DMRSim(DMRNode):
         plant_faults = [f for f in faults if f.TYPE in PLANT_FAULTS]
         self.plant = Plant(params, effects, q0=q0, substep=cfg["substep"], faults=plant_faults, compiled=False)
         self._start = None  # plant time at /dmr/start: fault times count from it
-        self.unplugs = [f for f in faults if isinstance(f, Unplug)]
+        self.unplugs, self.cuts = [f for f in faults if isinstance(f, Unplug)], []
         self.unplugged = False
+        if cfg["lockstep"]:
+            # a cut of the link instead: the port's disappearance and the bridge's reopen run on
+            # the wall clock (its backoff), which lockstep has not got: the period after the port
+            # came back lost its frame or not as they raced, and waited out frame_timeout
+            faults = [PacketLoss(f.at, f.duration, probability=1.0) if isinstance(f, Unplug) else f for f in faults]
+            self.cuts, self.unplugs = self.unplugs, []
         self._lag_reported = False
 
         self.frames = 0
@@ -335,7 +343,7 @@ class DMRSim(DMRNode):
             frames_lost=getattr(self.emulator, "lost", "n/a"),
             frames_corrupted=getattr(self.emulator, "corrupted", "n/a"),
             corrupted_frames_applied=getattr(self.emulator, "corrupted_applied", "n/a"),
-            unplugged=self.unplugged,
+            unplugged=self.unplugged or any(f.active(self.fault_time()) for f in self.cuts),
             avr_lag=f"{lag:.3f}",
             hitch_angle=f"{hitch:.3f}",
             applied_voltage=str(self.emulator.applied_voltage),
