@@ -1,6 +1,6 @@
 """The DMR graph, described once: each node with its module, what it publishes and subscribes,
-in start order (the launcher stops them in reverse: the bridge first, with the nodes that read it, so that it sends 0 V; the
-recorder last, so that it records the stop). The topics themselves (names, types, QoS) are
+in start order (the launcher stops them in reverse: the bridge first, so that it sends 0 V, with
+the nodes that read it; the recorder last, so that it records the stop). The topics themselves (names, types, QoS) are
 dmr_common.topics. The recorder's topic list, replay's latched set, the ros2 launch file and
 `launch replay` derive from here; a graph test holds the running nodes' publishers and
 subscriptions against it.

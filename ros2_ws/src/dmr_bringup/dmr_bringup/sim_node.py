@@ -256,7 +256,7 @@ class DMRSim(DMRNode):
         answer = P.lockstep_sequence(t, self.cfg["control_rate_hz"])
 
         def answered():
-            return answer in self._sequences or self._spoiled > spoiled_before or self.unplugged
+            return answer in self._sequences or self._spoiled > spoiled_before
 
         kill = bool(self.holds) and self.fault_time() >= self.holds[0] - 1e-9
         killed, back = self._words + 1, self._words + 2  # the launcher's words for a kill's period
@@ -277,7 +277,7 @@ class DMRSim(DMRNode):
                     throttle_duration_sec=5.0,
                 )
                 break
-        self._poll()  # the watchdog at this period's time (the robot's own, while unplugged)
+        self._poll()  # the watchdog at this period's time (the robot's own)
         voltage = self.emulator.applied_voltage if answered() else (0.0, 0.0)
         self._advance(self.period, voltage)
         self.tick += 1
