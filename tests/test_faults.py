@@ -39,8 +39,9 @@ LONG = (17.5, 1.0)  # follower occluded for 1 s: stop, then resume
 CONTROLLER_KILLED = 20.0  # respawned, as the bridge; the lockstep run goes on to FAULTY_END
 LOCKSTEP_BRIDGE_KILLED = 22.0
 LOCKSTEP_CUT = (23.5, 0.8)  # an unplug: in lockstep a cut of the link, 8 frames
-FAULTY_END = 28.0
-LOCKSTEP_RESPAWN = ("--respawn", "controller,xbee_bridge", "--respawn-delay", "0")  # dmr_sim holds the period whatever it takes
+LOCKSTEP_ESTIMATOR_KILLED = 26.0  # its respawn converges anew: the run goes on 5 s after it
+FAULTY_END = 31.0
+LOCKSTEP_RESPAWN = ("--respawn", "controller,xbee_bridge,estimator", "--respawn-delay", "0")  # dmr_sim holds the period whatever it takes
 FAULTS = [
     {"type": "packet_loss", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
     {"type": "corruption", "at": LINK[0], "duration": LINK[1] - LINK[0], "probability": 0.3},
@@ -50,6 +51,7 @@ FAULTS = [
     {"type": "kill", "at": CONTROLLER_KILLED, "node": "controller"},
     {"type": "kill", "at": LOCKSTEP_BRIDGE_KILLED, "node": "xbee_bridge"},
     {"type": "unplug", "at": LOCKSTEP_CUT[0], "duration": LOCKSTEP_CUT[1]},
+    {"type": "kill", "at": LOCKSTEP_ESTIMATOR_KILLED, "node": "estimator"},
 ]
 
 
@@ -196,6 +198,16 @@ def test_a_killed_controller_or_bridge_in_lockstep_stops_the_robot_for_its_perio
     assert np.all(u[window(s, FAULTY_END - 2.0, FAULTY_END)] > 0)  # controlling again
     error = np.hypot(s["x"] - s["x_d"], s["y"] - s["y_d"])
     assert error[window(s, FAULTY_END - 1.0, FAULTY_END)].max() < 0.05
+
+
+def test_a_killed_estimator_in_lockstep_misses_its_period_alone(faulty_run):
+    """The dead estimator publishes nothing for its kill's period; the respawned one steps from
+    the next period on (its filter converges anew meanwhile: not tracking, so zero torque)."""
+    result, bag = faulty_run
+    assert "node estimator respawned" in result.stdout
+    stamps = np.round([t for t, _ in load(bag)[VELOCITY_ESTIMATE.name]], 1)
+    periods = np.round(np.arange(LOCKSTEP_ESTIMATOR_KILLED - 1.0, FAULTY_END, 0.1), 1)
+    assert sorted(set(periods) - set(stamps)) == [LOCKSTEP_ESTIMATOR_KILLED]
 
 
 def test_an_unplug_in_lockstep_cuts_the_link_for_its_duration(faulty_run):
