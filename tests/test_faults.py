@@ -191,7 +191,7 @@ def test_a_killed_controller_or_bridge_in_lockstep_stops_the_robot_for_its_perio
     s = series(bag)
     u = np.abs(s["u_r"]) + np.abs(s["u_l"])
     for node, killed in (("controller", CONTROLLER_KILLED), ("xbee_bridge", LOCKSTEP_BRIDGE_KILLED)):
-        assert f"node {node} respawned" in result.stdout
+        assert f"node {node} respawned" in result.stdout and f"dmr: {node} matched again" in result.stdout
         assert u[window(s, killed - 1.0, killed)].min() > 0, node  # driving up to the kill
         assert u[window(s, killed, killed + 0.1)].tolist() == [0.0], node  # the kill's own period
         assert (u[window(s, killed, killed + 1.0)] == 0.0).sum() == 1, node  # the respawned one drives the next
@@ -204,7 +204,7 @@ def test_a_killed_estimator_in_lockstep_misses_its_period_alone(faulty_run):
     """The dead estimator publishes nothing for its kill's period; the respawned one steps from
     the next period on (its filter converges anew meanwhile: not tracking, so zero torque)."""
     result, bag = faulty_run
-    assert "node estimator respawned" in result.stdout
+    assert "node estimator respawned" in result.stdout and "dmr: estimator matched again" in result.stdout
     stamps = np.round([t for t, _ in load(bag)[VELOCITY_ESTIMATE.name]], 1)
     periods = np.round(np.arange(LOCKSTEP_ESTIMATOR_KILLED - 1.0, FAULTY_END, 0.1), 1)
     assert sorted(set(periods) - set(stamps)) == [LOCKSTEP_ESTIMATOR_KILLED]
@@ -304,7 +304,7 @@ def test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers(realti
     assert len(later) > 50 and min(later) > RECORDER_KILLED  # and the new file from its respawn on
     assert {WHEEL_VOLTAGE.name, TRACKED_POSES.name} <= set(after)
     assert "after a recorder respawn" in result.stdout
-    assert "node estimator respawned" in result.stdout
+    assert "node estimator respawned" in result.stdout and "dmr: estimator matched again" in result.stdout
 
 
 def test_a_killed_bridge_stops_the_robot_and_comes_back(realtime):

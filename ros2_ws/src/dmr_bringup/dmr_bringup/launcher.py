@@ -210,7 +210,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
             elapsed = sim_now[0] if fast else time.monotonic() - t_start
             due = [k for k in kills if elapsed >= k.at]
             if due and fast:
-                rejoining = [k.node for k in due]
+                rejoining, killed_at = [k.node for k in due], time.monotonic()
                 handshake.forget(rejoining)  # the peers' counts with the dead still in them
             for kill in due:
                 kills.remove(kill)
@@ -218,8 +218,11 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
             if due and fast:
                 start_pub.publish(Empty())  # dmr_sim holds the kill's period until it hears this again
             elif rejoining and not handshake.rejoined(rejoining):
-                rejoining = []
                 start_pub.publish(Empty())  # and the next period until the respawned nodes hear it
+                events.append(
+                    ("info", f"{', '.join(rejoining)} matched again {time.monotonic() - killed_at:.1f} s after the kill: the run goes on")
+                )
+                rejoining = []
             try:
                 supervisor.check_alive()
                 tell()
