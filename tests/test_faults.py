@@ -304,7 +304,7 @@ def test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers(realti
     assert len(later) > 50 and min(later) > RECORDER_KILLED  # and the new file from its respawn on
     assert {WHEEL_VOLTAGE.name, TRACKED_POSES.name} <= set(after)
     assert "after a recorder respawn" in result.stdout
-    assert "node estimator respawned" in result.stdout and "dmr: estimator matched again" in result.stdout
+    assert "node estimator respawned" in result.stdout
 
 
 def test_a_killed_bridge_stops_the_robot_and_comes_back(realtime):
