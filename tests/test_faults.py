@@ -2,9 +2,9 @@
 where they happen (vicon_sim, dmr_sim's plant and link, the launcher's kill), real processes,
 real topics, a real pty.
 
-One lockstep run holds the mocap and link faults and two kills, at times apart, against the
-clean lockstep run of the same scenario and seed (every period before the first fault is
-byte-identical), and a second run of it against the first. One real-time run holds an unplugged
+One lockstep run holds the mocap and link faults, three kills and an unplug, at times apart,
+against the clean lockstep run of the same scenario and seed (every period before the first
+fault is byte-identical), and a second run of it against the first. One real-time run holds an unplugged
 port, a killed estimator, a killed recorder and a killed bridge, all respawned.
 """
 
@@ -32,13 +32,14 @@ from dmr_bringup.analysis import load, series
 from dmr_bringup.bag import read_messages
 from dmr_bringup.scenario import load_scenario
 
+SCENARIO = "trial1_sinusoid"  # every run here, with its faults
 LINK = (10.5, 14.5)  # packet loss and corruption, 30 % each
 OUTLIER = 15.0  # one leader frame 0.3 m off, heading flipped
 SHORT = (16.0, 0.3)  # leader occluded for ride_through: bridged
 LONG = (17.5, 1.0)  # follower occluded for 1 s: stop, then resume
 CONTROLLER_KILLED = 20.0  # respawned, as the bridge; the lockstep run goes on to FAULTY_END
 LOCKSTEP_BRIDGE_KILLED = 22.0
-LOCKSTEP_CUT = (23.5, 0.8)  # an unplug: in lockstep a cut of the link, 8 frames
+LOCKSTEP_CUT = (23.5, 0.8)  # an unplug: in lockstep a cut of the link, a frame lost a period
 LOCKSTEP_ESTIMATOR_KILLED = 26.0  # its respawn converges anew: the run goes on 5 s after it
 FAULTY_END = 31.0
 LOCKSTEP_RESPAWN = ("--respawn", "controller,xbee_bridge,estimator", "--respawn-delay", "0")  # dmr_sim holds the period whatever it takes
@@ -56,7 +57,7 @@ FAULTS = [
 
 
 def scenario_file(tmp_path, faults, **changes):
-    data = {**load_scenario("trial1_sinusoid").to_dict(), "duration": 20.0, **changes, "faults": faults}
+    data = {**load_scenario(SCENARIO).to_dict(), "duration": 20.0, **changes, "faults": faults}
     path = tmp_path / "faulty.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -72,12 +73,16 @@ def diagnostics(msgs, name):
     return out
 
 
-@pytest.fixture(scope="module")
-def faulty_run(tmp_path_factory):
-    d = tmp_path_factory.mktemp("faulty")
-    result, bags = launch(d, scenario_file(d, FAULTS, duration=FAULTY_END), "--fast", *LOCKSTEP_RESPAWN, domain_offset=40)
+def launch_faulty(d, domain_offset):
+    """The lockstep run of FAULTS: (its launch's result, its bag)."""
+    result, bags = launch(d, scenario_file(d, FAULTS, duration=FAULTY_END), "--fast", *LOCKSTEP_RESPAWN, domain_offset=domain_offset)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result, bags[0]
+
+
+@pytest.fixture(scope="module")
+def faulty_run(tmp_path_factory):
+    return launch_faulty(tmp_path_factory.mktemp("faulty"), 40)
 
 
 @pytest.fixture(scope="module")
@@ -219,7 +224,8 @@ def test_an_unplug_in_lockstep_cuts_the_link_for_its_duration(faulty_run):
     assert "unplugging the robot's serial port" not in result.stdout
     sim = {round(t): values for t, values, _ in diagnostics(load(bag), "dmr_sim")}  # at 1 Hz of simulated time
     before, after = sim[math.floor(LOCKSTEP_CUT[0])], sim[math.ceil(sum(LOCKSTEP_CUT))]
-    assert int(after["frames_lost"]) - int(before["frames_lost"]) == round(LOCKSTEP_CUT[1] * 10)
+    frames = round(LOCKSTEP_CUT[1] * load_scenario(SCENARIO).rate_hz)  # one a period
+    assert int(after["frames_lost"]) - int(before["frames_lost"]) == frames
     assert int(after["watchdog_stops"]) - int(before["watchdog_stops"]) == 1
     assert sim[math.ceil(LOCKSTEP_CUT[0])]["unplugged"] == "True" and after["unplugged"] == "False"
 
@@ -228,10 +234,9 @@ def test_a_kill_in_lockstep_is_the_same_run_every_time(faulty_run, tmp_path):
     """The faulty run again: every fault, the kills and respawns and the unplug included, gives the
     same bytes on every data topic (the kill lands on its period, and the dead are dead for that
     one period, whatever the respawn took)."""
-    result, bags = launch(tmp_path, scenario_file(tmp_path, FAULTS, duration=FAULTY_END), "--fast", *LOCKSTEP_RESPAWN, domain_offset=42)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    _, again = launch_faulty(tmp_path, 42)
     for topic in (TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE):
-        a, b = ([data for _, _, data, _ in read_messages(bag, [topic.name])] for bag in (faulty_run[1], bags[0]))
+        a, b = ([data for _, _, data, _ in read_messages(bag, [topic.name])] for bag in (faulty_run[1], again))
         assert len(a) == len(b) > 200 and a == b, topic.name
 
 
