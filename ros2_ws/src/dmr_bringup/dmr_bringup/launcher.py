@@ -55,7 +55,7 @@ from .graph import BY_NAME, NODES, nodes_for, outputs
 from .replay import load_plan, play
 from .run_config import Hardware, View, node_parameters
 from .scenario import PROCESS_FAULTS, Scenario, load_scenario
-from .supervisor import LaunchError, Supervisor, ros_environment
+from .supervisor import LaunchError, Supervisor, ros_environment, say
 
 DEFAULT_SCENARIO = "trial1_sinusoid"
 REPLAYABLE = [n.name for n in NODES if n.replayable]
@@ -169,7 +169,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         """Print and publish what the supervisor saw (the bag keeps it)."""
         while events:
             level, text = events.pop(0)
-            print(f"dmr: {text}", flush=True)
+            say(f"dmr: {text}")
             array = DiagnosticArray()
             array.header.stamp = node.get_clock().now().to_msg()
             code = {"warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}.get(level, DiagnosticStatus.OK)
@@ -196,10 +196,10 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         start_pub.publish(Empty())
         t_start = time.monotonic()
         mode = "lockstep" if fast else "real time"
-        print(f"dmr: graph connected {connected:.1f} s after its processes started", flush=True)
+        say(f"dmr: graph connected {connected:.1f} s after its processes started")
         if view is not None:
             supervisor.children[supervisor.process_of["viewer"]].announce_view("dmr")
-        print(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)", flush=True)
+        say(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)")
         rejoining = []  # --fast: nodes killed and respawned, for which dmr_sim holds the next period
         while not interrupted.is_set():
             # 20 times a second, the newest /clock: spinning on every tick cost the launcher 3 ms
@@ -240,9 +240,9 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         if tty:
             print()
         wall = time.monotonic() - t_start
-        print(f"dmr: {'interrupted' if interrupted.is_set() else 'done'} after {wall:.1f} s wall", flush=True)
+        say(f"dmr: {'interrupted' if interrupted.is_set() else 'done'} after {wall:.1f} s wall")
     except LaunchError as exc:
-        print(f"dmr: {exc}", file=sys.stderr, flush=True)
+        say(f"dmr: {exc}", file=sys.stderr)
         code = 1
     finally:
         supervisor.stop_all()
@@ -365,7 +365,7 @@ def run_replay(bag: Path, nodes: list[str], overrides: dict, rate: float, domain
         supervisor.check_alive(" during the replay")
         time.sleep(1.0)
     except LaunchError as exc:
-        print(f"dmr: {exc}", file=sys.stderr)
+        say(f"dmr: {exc}", file=sys.stderr)
         code = 1
     finally:
         supervisor.stop_all()

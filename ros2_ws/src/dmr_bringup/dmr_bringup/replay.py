@@ -27,7 +27,7 @@ from dmr_common.topics import Topic
 from .bag import check_bag, read_messages, read_metadata
 from .graph import BY_NAME, LATCHED, outputs
 from .run_config import View
-from .supervisor import LaunchError, Supervisor, ros_environment
+from .supervisor import LaunchError, Supervisor, ros_environment, say
 
 
 def _parse_remaps(items):
@@ -133,7 +133,7 @@ def play(plan, rate=1.0, clock=False, loop=False, remaps=None, node_name=None, n
             rclpy.spin_once(node, timeout_sec=0.02)
         left = gaps()
         if left:
-            print(f"dmr replay: played anyway after {delay:g} s: {'; '.join(left)}", file=sys.stderr, flush=True)
+            say(f"dmr replay: played anyway after {delay:g} s: {'; '.join(left)}", file=sys.stderr)
         if nodes is None and any(p.get_subscription_count() > listeners(remaps.get(t, t))[0] for t, p in publishers.items()):
             time.sleep(1.0)  # a subscriber that is not a DMR node: its side of discovery is not visible from here
         while True:
@@ -224,7 +224,7 @@ def main(argv=None) -> int:
             viewer.announce_view("dmr replay")
         sent = play(plan, args.rate, args.clock, args.loop, remaps, delay=max(args.delay, 0.0))
     except LaunchError as exc:
-        print(f"dmr replay: {exc}", file=sys.stderr)
+        say(f"dmr replay: {exc}", file=sys.stderr)
         return 1
     finally:
         if supervisor is not None:

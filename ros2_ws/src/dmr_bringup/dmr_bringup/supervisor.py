@@ -33,6 +33,18 @@ class LaunchError(RuntimeError):
 
 
 COMPOSED = "composed"  # the process that holds the composed nodes (dmr_bringup.compose)
+_OUTPUT = threading.Lock()
+
+
+def say(line: str, file=None):
+    """Write one line of the launcher's output whole. The children's output pumps and the
+    launcher's own lines come from several threads, and print() writes a line and its newline
+    apart: "dmr: started" once ran onto the end of a node's line, and a test waiting for it read
+    on to the end of the run."""
+    stream = file or sys.stdout
+    with _OUTPUT:
+        stream.write(line + "\n")
+        stream.flush()
 
 
 class Child:
@@ -58,7 +70,7 @@ class Child:
         for line in self.popen.stdout:
             line = line.rstrip("\n")
             self.lines.append(line)
-            print(f"[{self.name}] {line}", flush=True)
+            say(f"[{self.name}] {line}")
 
     def alive(self) -> bool:
         return self.popen.poll() is None
@@ -81,7 +93,7 @@ class Child:
     def announce_view(self, prog: str, timeout: float = 30.0) -> str:
         """The viewer's address, from its ready line, printed with how to open it in Foxglove."""
         address = self.wait_line(BY_NAME["viewer"].ready_line, timeout).split()[-1]
-        print(f"{prog}: live view on {address} (Foxglove: Open connection > Foxglove WebSocket > {address})", flush=True)
+        say(f"{prog}: live view on {address} (Foxglove: Open connection > Foxglove WebSocket > {address})")
         return address
 
     def stop(self, timeout=8.0):
@@ -216,4 +228,4 @@ class Supervisor:
         if code == 0:
             shutil.rmtree(self.work, ignore_errors=True)
         else:
-            print(f"dmr: the run's parameter files are kept in {self.work}", file=sys.stderr, flush=True)
+            say(f"dmr: the run's parameter files are kept in {self.work}", file=sys.stderr)

@@ -76,3 +76,32 @@ def test_the_graph_talks_over_udp_and_maps_no_shared_memory(tmp_path):
     env = {**ros_environment(None), "FASTRTPS_DEFAULT_PROFILES_FILE": str(lab), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     heard, segments = _talk(env)
     assert heard == "heard" and any("fastrtps_port" in s for s in segments)
+
+
+_WRITERS = """
+import sys, threading
+from dmr_bringup.supervisor import say
+def printed(line):
+    print(line, flush=True)
+def writer(k):
+    for i in range(5000):
+        {write}(f"[{{k}}] line {{i}} " + "x" * 40)
+threads = [threading.Thread(target=writer, args=(k,)) for k in range(4)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+"""
+
+
+def _broken_lines(write: str) -> list:
+    """Lines of four threads writing at once into a pipe, as the launcher's output pumps and its
+    own lines do, that are not one writer's whole line."""
+    done = subprocess.run([sys.executable, "-c", _WRITERS.format(write=write)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert len(lines) >= 20000
+    return [line for line in lines if line.count("[") != 1 or not line.endswith("x" * 40)]
+
+
+def test_the_launchers_lines_come_out_whole_from_many_threads():
+    assert not _broken_lines("say")
+    assert _broken_lines("printed")  # what it replaced: print() writes a line and its newline apart
