@@ -58,7 +58,13 @@ REAL_TIME_TESTS = (
     "tests/test_faults.py::test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers",
     "tests/test_faults.py::test_a_killed_bridge_stops_the_robot_and_comes_back",
     "tests/test_firmware.py",
-    "tests/test_graph.py",
+    # the real-time runs and the paced replay (the lockstep runs and the refusals go beside the others)
+    "tests/test_graph.py::test_real_time_mode_runs_at_10_hz_on_the_link",
+    "tests/test_graph.py::test_a_composed_real_time_run_starts_on_the_wall_clock_of_its_start",
+    "tests/test_graph.py::test_killing_the_estimator_stops_the_robot_and_fails_the_launch",
+    "tests/test_graph.py::test_sigkill_of_the_recorder_leaves_a_recoverable_bag",
+    "tests/test_graph.py::test_running_graph_matches_its_description",
+    "tests/test_graph.py::test_replay_into_a_fresh_estimator_reproduces_the_estimates",
     "tests/test_hardware_mode.py",
     "tests/test_viewer.py",
 )

@@ -26,7 +26,7 @@ from dmr_common.topics import (
     WHEEL_TORQUE,
     WHEEL_VOLTAGE,
 )
-from graph_run import CLEAN_LOCKSTEP, launch
+from graph_run import launch
 
 from dmr_bringup.analysis import load, series
 from dmr_bringup.bag import read_messages
@@ -91,13 +91,9 @@ def faulty(faulty_run):
 
 
 @pytest.fixture(scope="module")
-def clean(tmp_path_factory):
-    """The clean lockstep run, as tests/conftest.py's fast_runs[0]: that fixture's tests run on
-    the real-time worker, these lockstep ones on the other (conftest.py, REAL_TIME_TESTS)."""
-    d = tmp_path_factory.mktemp("clean")
-    result, bags = launch(d, *CLEAN_LOCKSTEP, domain_offset=43)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return bags[0]
+def clean(fast_runs):
+    """The clean lockstep run of the same scenario and seed, one process per node."""
+    return fast_runs[0][1]
 
 
 def voltage_steps(s):

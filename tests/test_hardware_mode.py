@@ -10,7 +10,7 @@ import time
 
 from geometry_msgs.msg import PoseStamped
 
-DOMAIN = int(os.environ["DMR_TEST_GRAPH_DOMAIN"]) + 55  # a domain nobody else uses (graph_run adds at most 41)
+DOMAIN = int(os.environ["DMR_TEST_GRAPH_DOMAIN"]) + 55  # a domain nobody else uses (the graph tests add at most 45)
 
 
 def commands(path):
