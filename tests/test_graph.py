@@ -311,6 +311,19 @@ def test_compose_refuses_a_node_that_must_die_alone(tmp_path):
     assert result.returncode == 2 and "--compose: viewer not in this run" in result.stderr and not bags
 
 
+def test_lockstep_refuses_to_kill_or_respawn_its_clock(tmp_path):
+    """dmr_sim is the lockstep's clock and plant: a kill fault of it, or its respawn, in --fast
+    is a start-up error before any node runs (started again, it would start the run at t = 0)."""
+    faulty = tmp_path / "kill_sim.yaml"
+    faulty.write_text(
+        json.dumps({**load_scenario("trial1_sinusoid").to_dict(), "faults": [{"type": "kill", "at": 2.0, "node": "dmr_sim"}]})
+    )
+    for args in (("--scenario", str(faulty)), ("--respawn", "dmr_sim")):
+        result, bags = launch(tmp_path, "--fast", *args, domain_offset=5, timeout=60)
+        assert result.returncode == 2 and "--fast: dmr_sim is killed by a fault or respawned" in result.stderr, result.stderr
+        assert not bags and "[dmr_sim]" not in result.stdout
+
+
 def test_running_graph_matches_its_description(tmp_path, ros, wait_for):
     """Every node's actual publishers and subscriptions (the DMR topics; /clock aside: every
     sim-time node subscribes it) are those dmr_bringup.graph says."""

@@ -131,6 +131,13 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
     if absent:
         raise ValueError(f"fault 'kill': {', '.join(absent)} not in this run (its nodes: {', '.join(params)})")
     compose = _composed(compose, params, respawn, kills)
+    if fast:  # the node that publishes /clock there is the lockstep's clock and plant
+        clock = sorted({s.name for s in BY_NAME.values() if CLOCK in s.publishes} & ({k.node for k in kills} | set(respawn.nodes)))
+        if clock:
+            raise ValueError(
+                f"--fast: {', '.join(clock)} is killed by a fault or respawned, but it is the lockstep's clock and plant: "
+                "started again, it would start the run again at t = 0; kill it in real time, or leave it out"
+            )
     run_dir.mkdir(parents=True, exist_ok=True)
     events = []  # (level, text) of deaths and respawns, published on /diagnostics from the loop
     supervisor = Supervisor(
