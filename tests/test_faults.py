@@ -9,8 +9,12 @@ port, a killed estimator, a killed recorder and a killed bridge, all respawned.
 """
 
 import math
+import os
+import signal
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -26,7 +30,7 @@ from dmr_common.topics import (
     WHEEL_TORQUE,
     WHEEL_VOLTAGE,
 )
-from graph_run import launch
+from graph_run import descendant, launch, launch_cmd
 
 from dmr_bringup.analysis import load, series
 from dmr_bringup.bag import read_messages
@@ -234,6 +238,43 @@ def test_a_kill_in_lockstep_is_the_same_run_every_time(faulty_run, tmp_path):
     for topic in (TRUTH_LEADER, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE):
         a, b = ([data for _, _, data, _ in read_messages(bag, [topic.name])] for bag in (faulty_run[1], again))
         assert len(a) == len(b) > 200 and a == b, topic.name
+
+
+def test_a_death_in_lockstep_holds_the_run_until_the_respawn_is_back(tmp_path, wait_for):
+    """A node that dies without a kill fault (SIGKILL from outside, as a crash): the launcher tells
+    dmr_sim as for a kill, from the period it is in, and again when the respawned node is matched
+    both ways. The period it left unanswered runs at 0 V then, not after dmr_sim's 10 s
+    frame_timeout (before: "no command frame", and a second timeout when the respawn was slow)."""
+    proc = subprocess.Popen(
+        launch_cmd(tmp_path, 43, "--fast", "--duration", "600", *LOCKSTEP_RESPAWN),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
+    try:
+        assert wait_for(lambda: any(line.startswith("dmr: started") for line in lines), 60), "".join(lines)[-3000:]
+        time.sleep(1.0)
+        os.kill(descendant(proc.pid, "dmr_controller.controller_node"), signal.SIGKILL)
+        back = wait_for(lambda: any("matched again" in line for line in lines), 60)
+        time.sleep(1.0)  # the respawned controller drives on
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+        reader.join(timeout=10)
+    text = "".join(lines)
+    assert back and proc.returncode == 0, text[-3000:]
+    assert "node controller died" in text and "dmr: controller matched again" in text and "after its death" in text, text[-3000:]
+    assert "no command frame" not in text and "no word from the launcher" not in text, text[-3000:]
+    (bag,) = tmp_path.glob("*.mcap")
+    torques = sorted(round(t, 1) for t, _ in load(bag)[WHEEL_TORQUE.name])
+    missed = sorted(set(np.round(np.arange(torques[0], torques[-1], 0.1), 1)) - set(torques))
+    assert len(missed) <= 1 and len(torques) > 30, missed  # the death's period, when it had not answered it yet
+    assert not missed or torques[-1] > missed[0] + 0.5, (missed, torques[-1])  # and the respawned one answers the next
+    volts = {round(t, 1): m.effort for t, m in load(bag)[WHEEL_VOLTAGE.name]}
+    assert all(tuple(volts[t]) == (0.0, 0.0) for t in missed), [volts.get(t) for t in missed]
 
 
 @pytest.fixture(scope="module")

@@ -21,8 +21,10 @@ node ends the run. The scenario's `kill` faults are the launcher's: it SIGKILLs 
 at that time of the run; in lockstep on that period exactly: dmr_sim holds the period after its
 /clock, before its truth, until the launcher has killed and publishes /dmr/start again, and the
 next period until the respawned nodes are matched both ways and it publishes it once more
-(Handshake.rejoined): the dead are dead for that one period, on every run. Every
-death, kill and respawn goes on /diagnostics as `launcher: supervisor`, so the bag holds it.
+(Handshake.rejoined): the dead are dead for that one period, on every run. A respawned node
+that dies unkilled is told to dmr_sim the same way, from the period it is in when the death is
+seen (which one is the crash's timing, not the run's). Every death, kill and respawn goes on
+/diagnostics as `launcher: supervisor`, so the bag holds it.
 """
 
 from __future__ import annotations
@@ -207,7 +209,7 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         if view is not None:
             supervisor.children[supervisor.process_of["viewer"]].announce_view("dmr")
         say(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)")
-        rejoining = []  # --fast: nodes killed and respawned, for which dmr_sim holds the next period
+        rejoining, gone = [], ""  # --fast: nodes killed or dead and respawned, for which dmr_sim holds; how they went
         while not interrupted.is_set():
             # 20 times a second, the newest /clock: spinning on every tick cost the launcher 3 ms
             # of CPU per period of a --fast run (a kill is exact anyway: dmr_sim holds its period)
@@ -217,21 +219,30 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
             elapsed = sim_now[0] if fast else time.monotonic() - t_start
             due = [k for k in kills if elapsed >= k.at]
             if due and fast:
-                rejoining, killed_at = [k.node for k in due], time.monotonic()
-                handshake.forget(rejoining)  # the peers' counts with the dead still in them
+                handshake.forget([k.node for k in due])  # the peers' counts with the dead still in them
             for kill in due:
                 kills.remove(kill)
                 supervisor.kill(kill.node, wait=2.0 if fast else 0.0)
             if due and fast:
-                start_pub.publish(Empty())  # dmr_sim holds the kill's period until it hears this again
+                if not rejoining:
+                    start_pub.publish(Empty())  # dmr_sim holds the kill's period until it hears this again
+                    went, gone = time.monotonic(), "the kill"
+                rejoining += [k.node for k in due]
             elif rejoining and not handshake.rejoined(rejoining):
                 start_pub.publish(Empty())  # and the next period until the respawned nodes hear it
                 events.append(
-                    ("info", f"{', '.join(rejoining)} matched again {time.monotonic() - killed_at:.1f} s after the kill: the run goes on")
+                    ("info", f"{', '.join(rejoining)} matched again {time.monotonic() - went:.1f} s after {gone}: the run goes on")
                 )
                 rejoining = []
             try:
                 supervisor.check_alive()
+                died = supervisor.take_unplanned_deaths()
+                if died and fast:  # dmr_sim holds as for a kill, from the period it is in (a death's is no one's choice)
+                    handshake.forget(died)
+                    if not rejoining:
+                        start_pub.publish(Empty())
+                        went, gone = time.monotonic(), "its death"
+                    rejoining += died
                 tell()
             except LaunchError:
                 # let the rest of the graph react as it must (the bridge: 0 V after its timeout), on record

@@ -30,7 +30,10 @@ and a `kill` (the launcher's) holds its period after /clock, before the truth, u
 launcher publishes /dmr/start again (it kills on that /clock first), and after the step, before
 the next /clock, until the launcher says so once more (the respawned nodes are matched): so a
 killed node is dead for exactly that period on every run, which runs at 0 V if it was one the
-command needs.
+command needs. The launcher speaks so at a node's death too (one it did not kill, noticed
+whenever it comes): a hold is on while its words after the first start are odd, one when the
+first node dies and one when every dead node is back. The period that death left unanswered
+then ends when they are back, at 0 V, not after frame_timeout.
 """
 
 from __future__ import annotations
@@ -148,7 +151,8 @@ class DMRSim(DMRNode):
         self.pub_leader = self.publisher(TRUTH_LEADER)
         self.pub_follower = self.publisher(TRUTH_FOLLOWER)
         self._started, self._stopping = threading.Event(), threading.Event()
-        self._words, self._word = 0, threading.Condition()  # the launcher's /dmr/start after the first: a kill's steps
+        self._words, self._word = 0, threading.Condition()  # the launcher's /dmr/start after the first: odd while a node is dead
+        self._given_up = 0  # holds that waited out frame_timeout for the word that ends them
         self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
             self.clock_pub = self.publisher(CLOCK)
@@ -174,7 +178,7 @@ class DMRSim(DMRNode):
 
     def _on_start(self, _msg):
         if self._started.is_set():
-            with self._word:  # the launcher again: a kill's period goes on
+            with self._word:  # the launcher again: a node killed or dead, or every dead node back
                 self._words += 1
                 self._word.notify_all()
             return
@@ -259,17 +263,19 @@ class DMRSim(DMRNode):
             return answer in self._sequences or self._spoiled > spoiled_before
 
         kill = bool(self.holds) and self.fault_time() >= self.holds[0] - 1e-9
-        killed, back = self._words + 1, self._words + 2  # the launcher's words for a kill's period
+        words = self._words
         self._publish_clock(t)
         if kill:
             while self.holds and self.fault_time() >= self.holds[0] - 1e-9:
                 self.holds.pop(0)
-            self._await_word(killed, t, "held for a kill")
+            self._await_word(lambda: self._words > words, t, "held for a kill")
         self._publish_truth(t)
         deadline = time.monotonic() + self.cfg["frame_timeout"]
+        held = kill
         while not answered() and not self._stopping.is_set():
-            if kill and self._words >= back:
-                break  # the killed nodes are back, and nobody answered their period: it runs at 0 V
+            held = held or self._dead()
+            if held and not self._dead():
+                break  # the dead nodes are back, and nobody answered their period: it runs at 0 V
             self._poll(0.05)  # wakes as soon as the port has bytes
             if time.monotonic() > deadline:
                 self.get_logger().error(
@@ -281,19 +287,26 @@ class DMRSim(DMRNode):
         voltage = self.emulator.applied_voltage if answered() else (0.0, 0.0)
         self._advance(self.period, voltage)
         self.tick += 1
-        if kill:
-            self._await_word(back, t, "the killed nodes not back")
+        if self._dead() and not self._await_word(lambda: not self._dead(), t, "the dead nodes not back"):
+            self._given_up += 1  # and on: a word that never comes must not hold every period after
 
-    def _await_word(self, n, t, what):
+    def _dead(self) -> bool:
+        """The launcher says a node is dead (killed or died) and not back yet."""
+        return (self._words + self._given_up) % 2 == 1
+
+    def _await_word(self, done, t, what):
         """A kill's period waits for the launcher twice, each time at most frame_timeout (the one
         wall-clock rule): after its /clock, before its truth, until the launcher (which kills on
         that /clock) has killed; after its step, before the next /clock, until the respawned nodes
         are matched both ways. So the dead are dead for exactly that period, on every run, and
         the next one starts when they can hear it (without the second word, it waited out
-        frame_timeout, and then once more when the respawn took longer)."""
+        frame_timeout, and then once more when the respawn took longer). A death the launcher
+        did not cause holds the step after the period it was noticed in likewise."""
         with self._word:
-            if not self._word.wait_for(lambda: self._words >= n or self._stopping.is_set(), self.cfg["frame_timeout"]):
+            if not self._word.wait_for(lambda: done() or self._stopping.is_set(), self.cfg["frame_timeout"]):
                 self.get_logger().error(f"t = {t:.2f} s: {what}, no word from the launcher within frame_timeout: going on")
+                return False
+        return True
 
     # ------------------------------------------------------------------ output
     def _publish_truth_now(self):

@@ -145,6 +145,8 @@ class Supervisor:
         self.respawns: Counter = Counter()
         self.process_of: dict[str, str] = {}  # node name -> the name of the process it runs in
         self._specs, self._params, self._died = {}, {}, {}
+        self._killed: set[str] = set()  # by kill(), their deaths not yet seen
+        self._unplanned: list[str] = []  # respawned nodes that died unkilled, for take_unplanned_deaths()
 
     def start(self, spec: NodeSpec, params: dict, ready_timeout: float = 30.0) -> Child:
         """The node `spec` in a process of its own."""
@@ -177,6 +179,7 @@ class Supervisor:
         that many seconds until it is gone."""
         child = self.children[name]
         if child.alive():
+            self._killed.add(name)
             child.popen.kill()
             if wait:
                 try:
@@ -195,6 +198,9 @@ class Supervisor:
                 raise LaunchError(f"{what} died{during} (exit code {child.popen.returncode})")
             if name not in self._died:
                 self._died[name] = now
+                if name not in self._killed:
+                    self._unplanned.append(name)
+                self._killed.discard(name)
                 self.on_event("error", f"node {name} died (exit code {child.popen.returncode}); respawning in {self.respawn_delay:g} s")
             elif now - self._died.get(name, now) >= self.respawn_delay:
                 del self._died[name]
@@ -202,6 +208,11 @@ class Supervisor:
                 params = self.respawn_params(name, self._params[name], self.respawns[name])
                 child = self.start(self._specs[name], params)
                 self.on_event("warn", f"node {name} respawned (pid {child.popen.pid}, respawn {self.respawns[name]})")
+
+    def take_unplanned_deaths(self) -> list[str]:
+        """The respawned nodes that check_alive() saw die since the last call, kill() aside."""
+        out, self._unplanned = self._unplanned, []
+        return out
 
     def stop_all(self):
         """The last started first (the bridge: its 0 V frames), and with it the nodes that read

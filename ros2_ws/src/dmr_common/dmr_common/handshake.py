@@ -78,16 +78,20 @@ class Handshake:
         return {**self.reports, "(starter)": counts(self.node.publishers, self.node.subscriptions)}
 
     def forget(self, names):
-        """At a kill of `names`: their reports go (a respawn reports anew), and each peer's count
-        on their topics is kept as it is now, the dead in it, for rejoined()."""
+        """At a kill or death of `names`: their reports go (a respawn reports anew), and each
+        peer's count on their topics is kept as it is now, the dead in it, for rejoined(),
+        besides what earlier dead not yet back keep (but not what the newly dead kept)."""
         old = {key for n in names for key in self.reports.pop(n, {})}
-        self._peers = {
-            (party, d, t): [n, n]
-            for party, matched in self._parties().items()
-            if party not in names
-            for (d, t), n in matched.items()
-            if (IN if d == OUT else OUT, t) in old
-        }
+        self._peers = {key: seen for key, seen in self._peers.items() if key[0] not in names}
+        self._peers.update(
+            {
+                (party, d, t): [n, n]
+                for party, matched in self._parties().items()
+                if party not in names
+                for (d, t), n in matched.items()
+                if (IN if d == OUT else OUT, t) in old
+            }
+        )
 
     def rejoined(self, names) -> list[str]:
         """What keeps the respawned `names` from being matched both ways again (nothing: back),
@@ -106,6 +110,8 @@ class Handshake:
             if n < need:
                 dead = "the dead one's lease ran out" if expired else "the dead one's still counted"
                 out.append(f"{party}: {n} of {need} {'publishers' if d == IN else 'subscribers'} on {t} ({dead})")
+        if not out:
+            self._peers = {}  # all back: the next kill keeps its own counts
         return out
 
     def unmatched(self, names) -> list[str]:

@@ -75,3 +75,34 @@ def test_a_respawned_node_is_back_when_its_peers_count_it_besides_the_dead_one(r
     assert handshake.rejoined(["controller"]) == ["bridge: 0 of 1 publishers on /dmr_test/torque (the dead one's lease ran out)"]
     handshake._on(report("bridge", {(IN, "/dmr_test/torque"): 1}))  # ... and the new one matched
     assert handshake.rejoined(["controller"]) == []
+
+
+def test_a_second_death_before_the_first_is_back_keeps_the_first_ones_counts(ros):
+    """The controller is killed; the bridge dies before the respawned controller is back. The
+    second forget keeps what the first kept on the estimator's writer (the dead controller still
+    in it), drops what the bridge itself kept as the controller's peer (it is dead now), and both
+    must be back before the run goes on; then the kept counts go."""
+    from dmr_common.handshake import Handshake
+
+    handshake = Handshake(ros)
+    for name, matched in (
+        ("controller", {(IN, "/dmr_test/estimate"): 1, (OUT, "/dmr_test/torque"): 1}),
+        ("estimator", {(OUT, "/dmr_test/estimate"): 1}),
+        ("bridge", {(IN, "/dmr_test/torque"): 1, (OUT, "/dmr_test/voltage"): 1}),
+        ("recorder", {(IN, "/dmr_test/voltage"): 1}),
+    ):
+        handshake._on(report(name, matched))
+    handshake.forget(["controller"])
+    handshake.forget(["bridge"])
+    assert handshake.rejoined(["controller", "bridge"]) == [
+        "controller: no report yet",
+        "bridge: no report yet",
+        "estimator: 1 of 2 subscribers on /dmr_test/estimate (the dead one's still counted)",
+        "recorder: 1 of 2 publishers on /dmr_test/voltage (the dead one's still counted)",
+    ]
+    handshake._on(report("controller", {(IN, "/dmr_test/estimate"): 1, (OUT, "/dmr_test/torque"): 1}))
+    handshake._on(report("bridge", {(IN, "/dmr_test/torque"): 1, (OUT, "/dmr_test/voltage"): 1}))
+    handshake._on(report("estimator", {(OUT, "/dmr_test/estimate"): 2}))
+    handshake._on(report("recorder", {(IN, "/dmr_test/voltage"): 2}))
+    assert handshake.rejoined(["controller", "bridge"]) == []
+    assert handshake._peers == {}
