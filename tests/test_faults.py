@@ -4,7 +4,8 @@ real topics, a real pty.
 
 One lockstep run holds the mocap and link faults, three kills and an unplug, at times apart,
 against the clean lockstep run of the same scenario and seed (every period before the first
-fault is byte-identical), and a second run of it against the first. One real-time run holds an unplugged
+fault is byte-identical), and a second run of it against the first; another lockstep run has
+its controller die from outside (a crash, no fault). One real-time run holds an unplugged
 port, a killed estimator, a killed recorder and a killed bridge, all respawned.
 """
 
@@ -269,11 +270,12 @@ def test_a_death_in_lockstep_holds_the_run_until_the_respawn_is_back(tmp_path, w
     assert "node controller died" in text and "dmr: controller matched again" in text and "after its death" in text, text[-3000:]
     assert "no command frame" not in text and "no word from the launcher" not in text, text[-3000:]
     (bag,) = tmp_path.glob("*.mcap")
-    torques = sorted(round(t, 1) for t, _ in load(bag)[WHEEL_TORQUE.name])
+    msgs = load(bag)
+    torques = sorted(round(t, 1) for t, _ in msgs[WHEEL_TORQUE.name])
     missed = sorted(set(np.round(np.arange(torques[0], torques[-1], 0.1), 1)) - set(torques))
     assert len(missed) <= 1 and len(torques) > 30, missed  # the death's period, when it had not answered it yet
     assert not missed or torques[-1] > missed[0] + 0.5, (missed, torques[-1])  # and the respawned one answers the next
-    volts = {round(t, 1): m.effort for t, m in load(bag)[WHEEL_VOLTAGE.name]}
+    volts = {round(t, 1): m.effort for t, m in msgs[WHEEL_VOLTAGE.name]}
     assert all(tuple(volts[t]) == (0.0, 0.0) for t in missed), [volts.get(t) for t in missed]
 
 

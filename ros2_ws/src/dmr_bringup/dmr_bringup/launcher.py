@@ -209,7 +209,16 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
         if view is not None:
             supervisor.children[supervisor.process_of["viewer"]].announce_view("dmr")
         say(f"dmr: started {scenario.name} ({scenario.controller}, {mode}, {scenario.duration:g} s)")
-        rejoining, gone = [], ""  # --fast: nodes killed or dead and respawned, for which dmr_sim holds; how they went
+        rejoining, gone, went = [], "", 0.0  # --fast: nodes killed or dead and respawned, for which dmr_sim holds; how and when they went
+
+        def hold(names, how):
+            """--fast: `names` are dead; the first dead of a hold is dmr_sim's word to hold."""
+            nonlocal gone, went
+            if not rejoining:
+                start_pub.publish(Empty())
+                gone, went = how, time.monotonic()
+            rejoining.extend(names)
+
         while not interrupted.is_set():
             # 20 times a second, the newest /clock: spinning on every tick cost the launcher 3 ms
             # of CPU per period of a --fast run (a kill is exact anyway: dmr_sim holds its period)
@@ -224,25 +233,19 @@ def run(scenario: Scenario, fast: bool, run_dir: Path, record: bool, domain_id: 
                 kills.remove(kill)
                 supervisor.kill(kill.node, wait=2.0 if fast else 0.0)
             if due and fast:
-                if not rejoining:
-                    start_pub.publish(Empty())  # dmr_sim holds the kill's period until it hears this again
-                    went, gone = time.monotonic(), "the kill"
-                rejoining += [k.node for k in due]
+                hold([k.node for k in due], "the kill")  # dmr_sim holds the kill's period until it hears this again
             elif rejoining and not handshake.rejoined(rejoining):
                 start_pub.publish(Empty())  # and the next period until the respawned nodes hear it
                 events.append(
                     ("info", f"{', '.join(rejoining)} matched again {time.monotonic() - went:.1f} s after {gone}: the run goes on")
                 )
-                rejoining = []
+                rejoining.clear()
             try:
                 supervisor.check_alive()
                 died = supervisor.take_unplanned_deaths()
                 if died and fast:  # dmr_sim holds as for a kill, from the period it is in (a death's is no one's choice)
                     handshake.forget(died)
-                    if not rejoining:
-                        start_pub.publish(Empty())
-                        went, gone = time.monotonic(), "its death"
-                    rejoining += died
+                    hold(died, "its death")
                 tell()
             except LaunchError:
                 # let the rest of the graph react as it must (the bridge: 0 V after its timeout), on record
