@@ -152,7 +152,7 @@ class DMRSim(DMRNode):
         self.pub_follower = self.publisher(TRUTH_FOLLOWER)
         self._started, self._stopping = threading.Event(), threading.Event()
         self._words, self._word = 0, threading.Condition()  # the launcher's /dmr/start after the first: odd while a node is dead
-        self._given_up = 0  # holds that waited out frame_timeout for the word that ends them
+        self._late = 0  # words still to come that end holds which waited them out (frame_timeout)
         self.subscribe(START, self._on_start)
         if cfg["lockstep"]:
             self.clock_pub = self.publisher(CLOCK)
@@ -179,7 +179,10 @@ class DMRSim(DMRNode):
     def _on_start(self, _msg):
         if self._started.is_set():
             with self._word:  # the launcher again: a node killed or dead, or every dead node back
-                self._words += 1
+                if self._late:
+                    self._late -= 1  # the end of a hold that stopped waiting for it
+                else:
+                    self._words += 1
                 self._word.notify_all()
             return
         self.get_logger().info("start")
@@ -288,11 +291,13 @@ class DMRSim(DMRNode):
         self._advance(self.period, voltage)
         self.tick += 1
         if self._dead() and not self._await_word(lambda: not self._dead(), t, "the dead nodes not back"):
-            self._given_up += 1  # and on: a word that never comes must not hold every period after
+            with self._word:  # and on, as if it had come: when it does, it must not start a hold
+                self._words += 1
+                self._late += 1
 
     def _dead(self) -> bool:
         """The launcher says a node is dead (killed or died) and not back yet."""
-        return (self._words + self._given_up) % 2 == 1
+        return self._words % 2 == 1
 
     def _await_word(self, done, t, what):
         """A kill's period waits for the launcher twice, each time at most frame_timeout (the one
