@@ -296,6 +296,13 @@ def test_a_positional_scenario_is_never_ignored(tmp_path):
     assert result.returncode == 2 and "two scenarios" in result.stderr and not bags
 
 
+def test_replay_only_options_are_refused_in_a_simulation(tmp_path):
+    """--nodes, --set and --rate are launch replay's: a simulation given them stops at once, naming
+    them (it had run, ignoring them)."""
+    result, bags = launch(tmp_path, "--fast", "--set", "dmr_sim.frame_timeout:=1.0", "--rate", "2", domain_offset=5, timeout=60)
+    assert result.returncode == 2 and "--set, --rate: replay only" in result.stderr and not bags, result.stderr
+
+
 def test_an_unknown_lockstep_policy_is_refused_by_name(tmp_path, monkeypatch):
     monkeypatch.setenv("DMR_FAST_SCHED", "idle")
     result, bags = launch(tmp_path, "--fast", domain_offset=5, timeout=60)

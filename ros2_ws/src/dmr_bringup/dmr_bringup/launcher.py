@@ -464,6 +464,9 @@ def main(argv=None) -> int:
             bag = Path(args.scenario_or_bag).resolve()
             check_bag(bag)
             return run_replay(bag, nodes, _overrides(args.set, nodes), args.rate, args.domain_id, args.settle)
+        replay_only = [flag for flag, given in (("--nodes", args.nodes), ("--set", args.set), ("--rate", args.rate != 1.0)) if given]
+        if replay_only:
+            raise ValueError(f"{', '.join(replay_only)}: replay only (a simulation takes its parameters from its scenario)")
         if args.scenario and args.scenario_or_bag and args.scenario != args.scenario_or_bag:
             raise ValueError(f"two scenarios given ({args.scenario_or_bag} and --scenario {args.scenario}): give one")
         if args.robot == "firmware" and (args.fast or args.mode != "sim"):
