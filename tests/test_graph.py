@@ -296,11 +296,21 @@ def test_a_positional_scenario_is_never_ignored(tmp_path):
     assert result.returncode == 2 and "two scenarios" in result.stderr and not bags
 
 
-def test_replay_only_options_are_refused_in_a_simulation(tmp_path):
-    """--nodes, --set and --rate are launch replay's: a simulation given them stops at once, naming
-    them (it had run, ignoring them)."""
-    result, bags = launch(tmp_path, "--fast", "--set", "dmr_sim.frame_timeout:=1.0", "--rate", "2", domain_offset=5, timeout=60)
-    assert result.returncode == 2 and "--set, --rate: replay only" in result.stderr and not bags, result.stderr
+def test_another_modes_options_are_refused_by_name(tmp_path):
+    """--nodes, --set and --rate are launch replay's, --port hardware's, --fast and --respawn a
+    simulation's: a run given another mode's stops at once, naming them (it had run, ignoring
+    them: hardware --fast ran on the wall clock)."""
+    result, bags = launch(
+        tmp_path, "--fast", "--set", "dmr_sim.frame_timeout:=1.0", "--rate", "2", "--port", "/dev/null", domain_offset=5, timeout=60
+    )
+    assert result.returncode == 2 and "--set, --rate, --port: not for sim" in result.stderr and not bags, result.stderr
+    cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "hardware", "--port", "/dev/null", "--fast", "--record", str(tmp_path)]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--fast: not for hardware" in result.stderr and not list(tmp_path.glob("*.mcap")), result.stderr
+    replay = ["launch", "replay", str(tmp_path / "run.mcap"), "--nodes", "estimator", "--fast", "--respawn", "estimator"]  # refused unread
+    cmd = [sys.executable, "-m", "dmr_bringup.cli", *replay]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--fast, --respawn: not for replay" in result.stderr, result.stderr
 
 
 def test_an_unknown_lockstep_policy_is_refused_by_name(tmp_path, monkeypatch):

@@ -455,6 +455,21 @@ def main(argv=None) -> int:
     args = parser.parse_intermixed_args(argv)
     prog = f"dmr launch {args.mode}"
     try:
+        replay_only = {"--nodes": args.nodes, "--set": args.set, "--rate": args.rate != 1.0}
+        other_modes = {  # options another mode takes, given: an error, not ignored
+            "sim": {**replay_only, "--port": args.port},
+            "hardware": {**replay_only, "--fast": args.fast},
+            "replay": {
+                "--fast": args.fast,
+                "--scenario": args.scenario,
+                "--respawn": args.respawn,
+                "--compose": args.compose,
+                "--port": args.port,
+            },
+        }[args.mode]
+        wrong = [flag for flag, given in other_modes.items() if given]
+        if wrong:
+            raise ValueError(f"{', '.join(wrong)}: not for {args.mode} (see dmr launch --help: each option says its modes)")
         if args.mode == "replay":
             if not args.scenario_or_bag:
                 raise ValueError("BAG is required")
@@ -464,9 +479,6 @@ def main(argv=None) -> int:
             bag = Path(args.scenario_or_bag).resolve()
             check_bag(bag)
             return run_replay(bag, nodes, _overrides(args.set, nodes), args.rate, args.domain_id, args.settle)
-        replay_only = [flag for flag, given in (("--nodes", args.nodes), ("--set", args.set), ("--rate", args.rate != 1.0)) if given]
-        if replay_only:
-            raise ValueError(f"{', '.join(replay_only)}: replay only (a simulation takes its parameters from its scenario)")
         if args.scenario and args.scenario_or_bag and args.scenario != args.scenario_or_bag:
             raise ValueError(f"two scenarios given ({args.scenario_or_bag} and --scenario {args.scenario}): give one")
         if args.robot == "firmware" and (args.fast or args.mode != "sim"):
