@@ -65,6 +65,9 @@ REAL_TIME_TESTS = (
     "tests/test_graph.py::test_sigkill_of_the_recorder_leaves_a_recoverable_bag",
     "tests/test_graph.py::test_running_graph_matches_its_description",
     "tests/test_graph.py::test_replay_into_a_fresh_estimator_reproduces_the_estimates",
+    # lockstep, but it keeps both cores busy: not while a real-time test runs (beside them, it
+    # once made the replayer's sends 7 ms late and test_replay's timing failed)
+    "tests/test_graph.py::test_lockstep_is_the_same_run_while_both_cores_are_busy",
     "tests/test_hardware_mode.py",
     "tests/test_viewer.py",
 )
