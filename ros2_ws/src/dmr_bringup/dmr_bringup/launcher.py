@@ -414,11 +414,11 @@ def add_arguments(parser: argparse.ArgumentParser):
     parser.add_argument("--nodes", help=f"replay: nodes to run again on the recorded inputs ({', '.join(REPLAYABLE)})")
     parser.add_argument("--set", nargs="+", metavar="NODE.PARAM:=VALUE", help="replay: override a parameter")
     parser.add_argument("--rate", type=float, default=1.0, help="replay: playback speed factor")
-    parser.add_argument("--scenario", help=f"a shipped scenario name or a YAML file (default {DEFAULT_SCENARIO})")
+    parser.add_argument("--scenario", help=f"sim, hardware: a shipped scenario name or a YAML file (default {DEFAULT_SCENARIO})")
     parser.add_argument("--controller", help="override the scenario's controller")
     parser.add_argument("--duration", type=float, help="seconds to run")
     parser.add_argument("--seed", type=int)
-    parser.add_argument("--fast", action="store_true", help="simulated time in lockstep, as fast as the graph goes")
+    parser.add_argument("--fast", action="store_true", help="sim: simulated time in lockstep, as fast as the graph goes")
     parser.add_argument(
         "--robot", choices=["emulator", "firmware"], default="emulator", help="sim: the far end of the link (firmware: simavr, real time)"
     )
