@@ -49,7 +49,6 @@ os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
 # files or single tests that pytest-xdist runs one at a time, on one worker, while the other
 # workers take the rest (two graphs at once on two cores would each miss their deadlines).
 REAL_TIME_TESTS = (
-    "ros2_ws/src/dmr_bringup/test/test_benchmark.py::test_graph_cell_agrees_with_the_library",
     "ros2_ws/src/dmr_bringup/test/test_replay.py",
     "ros2_ws/src/dmr_xbee_bridge/test/test_bridge_over_pty.py",
     # the real-time run's (its lockstep runs go beside the others)
@@ -58,12 +57,12 @@ REAL_TIME_TESTS = (
     "tests/test_faults.py::test_a_killed_recorder_goes_on_in_a_new_file_and_the_old_one_recovers",
     "tests/test_faults.py::test_a_killed_bridge_stops_the_robot_and_comes_back",
     "tests/test_firmware.py",
-    # the real-time runs and the paced replay (the lockstep runs and the refusals go beside the others)
+    # the real-time runs and the paced replay (the lockstep runs, the refusals and the graph
+    # description, which reads endpoints and no clock, go beside the others)
     "tests/test_graph.py::test_real_time_mode_runs_at_10_hz_on_the_link",
     "tests/test_graph.py::test_a_composed_real_time_run_starts_on_the_wall_clock_of_its_start",
     "tests/test_graph.py::test_killing_the_estimator_stops_the_robot_and_fails_the_launch",
     "tests/test_graph.py::test_sigkill_of_the_recorder_leaves_a_recoverable_bag",
-    "tests/test_graph.py::test_running_graph_matches_its_description",
     "tests/test_graph.py::test_replay_into_a_fresh_estimator_reproduces_the_estimates",
     # lockstep, but it keeps both cores busy: not while a real-time test runs (beside them, it
     # once made the replayer's sends 7 ms late and test_replay's timing failed)
