@@ -19,6 +19,10 @@
 5. Start: the processes up to the graph connected (the launcher's figure; goal: 3 s at most), a
    short --fast run with viewer and recorder, with Fast DDS's own discovery timing (the
    baseline) and with DMR's profile (dmr_bringup/fastdds_profile.xml), interleaved.
+6. What one delivery costs (`--delivery-only`): CPU per message of a writer publishing 500 a
+   second with no reader and with one, and of that reader (another process, the EventsExecutor),
+   which takes each message as rclpy's Python message or as its CDR bytes (`raw`, as the
+   recorder and the viewer do), for a small, a middling and the graph's largest periodic type.
 """
 
 import argparse
@@ -100,6 +104,8 @@ def main(argv=None):
     parser.add_argument("--view-only", action="store_true", help="only the live view's cost (4.)")
     parser.add_argument("--no-view-cost", action="store_true", help="leave out the live view's cost (4.)")
     parser.add_argument("--start-only", action="store_true", help="only the start (5.)")
+    parser.add_argument("--delivery-only", action="store_true", help="only what one delivery costs (6.)")
+    parser.add_argument("--delivery-reader", nargs=2, metavar=("TYPE", "HOW"), help=argparse.SUPPRESS)  # 6.'s reader process
     parser.add_argument("--starts", type=int, default=5, help="launches per case for the start (5.); 0 leaves it out")
     parser.add_argument(
         "--rounds",
@@ -108,6 +114,10 @@ def main(argv=None):
         help="view-cost rounds, the four cases interleaved in each (a slow drift of a shared host cancels in the per-round ratios)",
     )
     args = parser.parse_args(argv)
+    if args.delivery_reader:
+        return delivery_reader(*args.delivery_reader)
+    if args.delivery_only:
+        return delivery_costs()
     if args.rounds < 1:
         parser.error("--rounds must be >= 1")
     with tempfile.TemporaryDirectory() as tmp:
@@ -194,6 +204,106 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     print("real time, latency budget per hop, from the mocap pose's stamp to each event (sent by its node):")
     print_hops({s: s for s in sent[LEADER_POSE.name]}, sent)  # a pose's stamp is its origin
     return fast_wall
+
+
+DELIVERY_TYPES = ("rosgraph_msgs/msg/Clock", "geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry")
+DELIVERY_PERIOD, DELIVERY_MESSAGES, DELIVERY_DOMAIN = 0.002, 2500, 98
+
+
+def _cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _ros(domain: int):
+    from dmr_bringup.supervisor import ros_environment
+
+    ros_environment(domain)  # DMR's transport and discovery, a domain of its own
+    import rclpy
+
+    rclpy.init()
+    return rclpy
+
+
+def delivery_reader(type_name: str, how: str) -> int:
+    """6.'s reader: prints the CPU per message it took (after the first), until the writer stops."""
+    from dmr_common.topics import Topic
+
+    rclpy = _ros(DELIVERY_DOMAIN)
+    from rclpy.experimental import EventsExecutor
+
+    topic = Topic("/dmr_bench/delivery", type_name)
+    node = rclpy.create_node("dmr_bench_reader")
+    taken = [0, 0.0]
+
+    def on(_msg):
+        taken[0] += 1
+        if taken[0] == 1:
+            taken[1] = _cpu()
+
+    node.create_subscription(topic.msg_class, topic.name, on, topic.qos(), raw=how == "raw")
+    executor = EventsExecutor()
+    executor.add_node(node)
+    quiet_since = time.monotonic()
+    while time.monotonic() - quiet_since < 2.0:  # the writer has stopped (or never came)
+        before = taken[0]
+        executor.spin_once(timeout_sec=0.1)
+        if taken[0] != before:
+            quiet_since = time.monotonic()
+    print(f"{taken[0]} {1e6 * (_cpu() - taken[1]) / max(taken[0] - 1, 1):.0f}", flush=True)
+    return 0
+
+
+def _write(type_name: str, how: str | None):
+    """6.'s writer, in this process: (us of CPU per publish, the reader's messages and us per
+    message), `how` None: no reader; the loop's own cost (its sleeps) taken off."""
+    from dmr_common.topics import Topic
+
+    reader = None
+    if how:
+        cmd = [sys.executable, __file__, "--delivery-reader", type_name, how]
+        reader = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    rclpy = _ros(DELIVERY_DOMAIN)
+    topic = Topic("/dmr_bench/delivery", type_name)
+    node = rclpy.create_node("dmr_bench_writer")
+    pub = node.create_publisher(topic.msg_class, topic.name, topic.qos(writer=True))
+    deadline = time.monotonic() + 15.0
+    while how and pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    msg = topic.msg_class()
+
+    def loop(publish):
+        start, due = _cpu(), time.monotonic()
+        for _ in range(DELIVERY_MESSAGES):
+            publish(msg)
+            due += DELIVERY_PERIOD
+            time.sleep(max(0.0, due - time.monotonic()))
+        return (_cpu() - start) / DELIVERY_MESSAGES
+
+    per_publish = loop(pub.publish) - loop(lambda _m: None)
+    node.destroy_node()
+    rclpy.shutdown()
+    if reader is None:
+        return 1e6 * per_publish, 0, float("nan")
+    count, per_message = reader.communicate(timeout=60)[0].split()
+    return 1e6 * per_publish, int(count), float(per_message)
+
+
+def delivery_costs() -> int:
+    """6.: the table of what one delivery costs, writer and reader."""
+    print(
+        f"one delivery, CPU us per message ({DELIVERY_MESSAGES} messages, {1 / DELIVERY_PERIOD:.0f} a second; the writer's loop taken off):"
+    )
+    print(f"  {'type':32s} {'writer, no reader':>18s} {'writer, 1 reader':>17s} {'reader, message':>16s} {'reader, CDR':>12s}")
+    for type_name in DELIVERY_TYPES:
+        alone, _, _ = _write(type_name, None)
+        typed_writer, typed_n, typed = _write(type_name, "message")
+        _, raw_n, raw = _write(type_name, "raw")
+        if min(typed_n, raw_n) < DELIVERY_MESSAGES - 1:
+            print(f"  {type_name}: the reader took {typed_n} / {raw_n} of {DELIVERY_MESSAGES}")
+        print(f"  {type_name:32s} {alone:18.0f} {typed_writer:17.0f} {typed:16.0f} {raw:12.0f}")
+    return 0
 
 
 HOPS = [LEADER_POSE.name, VELOCITY_ESTIMATE.name, WHEEL_TORQUE.name, WHEEL_VOLTAGE.name]  # along the loop
