@@ -47,6 +47,23 @@ def say(line: str, file=None):
         stream.flush()
 
 
+def share_niceness(pid: int):
+    """Give the autogroup of a child started in a session of its own this process's niceness.
+    Where the kernel groups processes by session (sched(7): sched_autogroup_enabled), it shares
+    the CPU between groups first and by niceness only within a group, so a niced launcher's
+    nodes, each a session, competed with every other session's processes as if not niced at all:
+    under `nice`, or the test suite's niced worker (conftest.py), a lockstep graph took the CPU
+    from a real-time one, and the simulated AVR beside it fell seconds behind the wall clock.
+    Nothing to do at niceness 0 or without autogroups; a child gone already has none."""
+    niceness = os.getpriority(os.PRIO_PROCESS, 0)
+    if niceness == 0:
+        return
+    try:
+        Path(f"/proc/{pid}/autogroup").write_text(str(niceness))
+    except OSError:  # no autogroups in this kernel, or the child has exited
+        pass
+
+
 class Child:
     """One process: a node of the graph, or several composed in one (`specs`)."""
 
@@ -63,6 +80,7 @@ class Child:
         self.popen = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True
         )  # our Ctrl-C reaches the children through us, in order
+        share_niceness(self.popen.pid)
         self._thread = threading.Thread(target=self._pump, daemon=True)
         self._thread.start()
 

@@ -1,7 +1,11 @@
-"""The environment the supervisor gives every DMR process: Fast DDS reads the shipped profile."""
+"""The environment the supervisor gives every DMR process: Fast DDS reads the shipped profile;
+its lines come out whole; a niced launcher's nodes stay niced."""
 
+import os
 import subprocess
 import sys
+
+import pytest
 
 from dmr_bringup.supervisor import FASTDDS_PROFILE, ros_environment
 
@@ -105,3 +109,35 @@ def _broken_lines(write: str) -> list:
 def test_the_launchers_lines_come_out_whole_from_many_threads():
     assert not _broken_lines("say")
     assert _broken_lines("printed")  # what it replaced: print() writes a line and its newline apart
+
+
+_NICED_CHILD = """
+import os, subprocess, sys
+from dmr_bringup.supervisor import share_niceness
+os.nice(3)  # a niced launcher (the test worker may be niced already)
+child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True)
+try:
+    if {share}:
+        share_niceness(child.pid)
+    print(os.getpriority(os.PRIO_PROCESS, 0), open(f"/proc/{{child.pid}}/autogroup").read().split()[-1])
+finally:
+    child.kill()
+"""
+
+
+@pytest.mark.skipif(
+    not os.path.exists("/proc/sys/kernel/sched_autogroup_enabled")
+    or open("/proc/sys/kernel/sched_autogroup_enabled").read().strip() != "1",
+    reason="the kernel groups no processes by session here",
+)
+def test_a_niced_launchers_node_in_a_session_of_its_own_stays_niced():
+    """A node starts in a session of its own, so an autogroup of its own, whose niceness is 0
+    whatever the process's: the CPU goes to groups first. share_niceness gives the group the
+    launcher's; without it, the group's is 0."""
+    seen = {}
+    for share in (True, False):
+        done = subprocess.run([sys.executable, "-c", _NICED_CHILD.format(share=share)], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+        seen[share] = done.stdout.split()
+    (launcher, shared), (_, alone) = seen[True], seen[False]
+    assert int(launcher) >= 3 and shared == launcher and alone == "0", seen
