@@ -286,8 +286,10 @@ def _write(type_name: str, how: str | None):
     rclpy.shutdown()
     if reader is None:
         return 1e6 * per_publish, 0, float("nan")
-    count, per_message = reader.communicate(timeout=60)[0].split()
-    return 1e6 * per_publish, int(count), float(per_message)
+    said = reader.communicate(timeout=60)[0].split()
+    if reader.returncode != 0 or len(said) != 2:
+        raise SystemExit(f"bench graph --delivery-only: the {how} reader of {type_name} failed (exit code {reader.returncode})")
+    return 1e6 * per_publish, int(said[0]), float(said[1])
 
 
 def delivery_costs() -> int:
