@@ -91,7 +91,8 @@ def pytest_configure(config):
 
 # The CPU goes to the real-time tests first, as a robot's computer gives it to its control loop:
 # the other worker's tests (library, lockstep runs: timing changes nothing in their results) run
-# at this niceness, the real-time ones at 0. A stall of 0.33 s under the other worker's load once
+# at this niceness, the real-time ones at 0 (a graph's nodes, each a session of its own, get it on
+# their autogroups too: supervisor.share_niceness). A stall of 0.33 s under the other worker's load once
 # folded the robots of a real-time fault run (catching up at 0.5 m/s after a bridge kill). Only
 # as root, who may lower a niceness again; elsewhere every test runs alike.
 OTHER_TESTS_NICENESS = 10
