@@ -208,6 +208,7 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
 
 DELIVERY_TYPES = ("rosgraph_msgs/msg/Clock", "geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry")
 DELIVERY_PERIOD, DELIVERY_MESSAGES, DELIVERY_DOMAIN = 0.002, 2500, 98
+DELIVERY_TOPIC = "/dmr_bench/delivery"  # the writer's and its reader's
 
 
 def _cpu() -> float:
@@ -232,7 +233,7 @@ def delivery_reader(type_name: str, how: str) -> int:
     rclpy = _ros(DELIVERY_DOMAIN)
     from rclpy.experimental import EventsExecutor
 
-    topic = Topic("/dmr_bench/delivery", type_name)
+    topic = Topic(DELIVERY_TOPIC, type_name)
     node = rclpy.create_node("dmr_bench_reader")
     taken = [0, 0.0]
 
@@ -264,7 +265,7 @@ def _write(type_name: str, how: str | None):
         cmd = [sys.executable, __file__, "--delivery-reader", type_name, how]
         reader = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     rclpy = _ros(DELIVERY_DOMAIN)
-    topic = Topic("/dmr_bench/delivery", type_name)
+    topic = Topic(DELIVERY_TOPIC, type_name)
     node = rclpy.create_node("dmr_bench_writer")
     pub = node.create_publisher(topic.msg_class, topic.name, topic.qos(writer=True))
     deadline = time.monotonic() + 15.0
