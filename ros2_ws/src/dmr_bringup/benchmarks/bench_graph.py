@@ -23,6 +23,10 @@
    second with no reader and with one, and of that reader (another process, the EventsExecutor),
    which takes each message as rclpy's Python message or as its CDR bytes (`raw`, as the
    recorder and the viewer do), for a small, a middling and the graph's largest periodic type.
+7. The floor of one process per node (`--floor-only`, graph_floor.py): the same graph, each node
+   doing nothing but take its inputs and publish a real run's messages, every message taken and
+   sent as rclpy's Python message, then every one as CDR bytes, against the real graph, per round;
+   wall time and each process's CPU a period in the loop.
 """
 
 import argparse
@@ -40,21 +44,27 @@ from pathlib import Path
 
 import numpy as np
 from dmr_common.topics import CLOCK, LEADER_POSE, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE
+from graph_floor import process_cpu
 
 from dmr_bringup.analysis import send_times
+from dmr_bringup.graph import NODES
 from dmr_bringup.recorder import PERIODIC_TOPICS
 
 
 def launch(out, *args, client=None, env=None):
-    """One run: (loop wall time s, bag, graph connected s, CPU s of the launcher and its nodes);
+    """One run: (loop wall time s, bag, graph connected s, CPU s of the launcher and its nodes,
+    {process: CPU s in the loop}, from "dmr: started" to "done after");
     `client`: "reading" or "stalled", a WebSocket client on the viewer meanwhile (in this process:
     not counted); `env`: environment variables for it."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     cmd = [sys.executable, "-m", "dmr_bringup.cli", "launch", "sim", "--record", str(out), "--domain-id", "97", "--view-port", "0", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, **(env or {})})
-    lines = []
+    lines, loop_cpu = [], {}
     for line in proc.stdout:
         lines.append(line)
+        if line.startswith("dmr: started") or line.startswith("dmr: done after"):
+            for name, used in node_cpu(proc.pid).items():
+                loop_cpu[name] = used - loop_cpu.get(name, 0.0)
         found = re.search(r"viewer: serving (ws://\S+)", line)
         if found and client:
             threading.Thread(target=asyncio.run, args=(_client(found.group(1), client),), daemon=True).start()
@@ -66,7 +76,23 @@ def launch(out, *args, client=None, env=None):
         raise SystemExit(f"launch failed:\n{out_text[-3000:]}")
     wall = float(re.search(r"done after ([0-9.]+) s wall", out_text).group(1))
     connected = float(re.search(r"graph connected ([0-9.]+) s", out_text).group(1))
-    return wall, sorted(Path(out).glob("*.mcap"))[0], connected, cpu
+    return wall, sorted(Path(out).glob("*.mcap"))[0], connected, cpu, loop_cpu
+
+
+def node_cpu(launcher: int) -> dict[str, float]:
+    """{process: CPU s so far} of the launcher and its node processes (a composed one: "composed")."""
+    modules = {n.module: n.name for n in NODES}
+    out = {"launcher": process_cpu(launcher)}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) != launcher:  # its parent
+                continue
+            argv = (stat.parent / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue  # gone meanwhile
+        module = argv[argv.index(b"-m") + 1].decode() if b"-m" in argv else ""
+        out[modules.get(module, "composed" if module == "dmr_bringup.compose" else module)] = process_cpu(int(stat.parent.name))
+    return out
 
 
 async def _client(address, kind):
@@ -105,13 +131,14 @@ def main(argv=None):
     parser.add_argument("--no-view-cost", action="store_true", help="leave out the live view's cost (4.)")
     parser.add_argument("--start-only", action="store_true", help="only the start (5.)")
     parser.add_argument("--delivery-only", action="store_true", help="only what one delivery costs (6.)")
+    parser.add_argument("--floor-only", action="store_true", help="only the floor of one process per node (7.)")
     parser.add_argument("--delivery-reader", nargs=2, metavar=("TYPE", "HOW"), help=argparse.SUPPRESS)  # 6.'s reader process
     parser.add_argument("--starts", type=int, default=5, help="launches per case for the start (5.); 0 leaves it out")
     parser.add_argument(
         "--rounds",
         type=int,
         default=1,
-        help="view-cost rounds, the four cases interleaved in each (a slow drift of a shared host cancels in the per-round ratios)",
+        help="rounds of the view cost (4.) or the floor (7.), the cases interleaved in each (a shared host's slow drift cancels in them)",
     )
     args = parser.parse_args(argv)
     if args.delivery_reader:
@@ -123,6 +150,8 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         if args.start_only:
             return start_times(Path(tmp), max(args.starts, 1))
+        if args.floor_only:
+            return floors(Path(tmp), args.rounds)
         if not args.view_only:
             speeds = {}
             for k, (mode, extra, env) in enumerate(PROCESS_MODES):
@@ -139,7 +168,7 @@ def main(argv=None):
             # the order reversed every other round: a host's drift within a round then cancels too
             for name, extra, client in VIEW_CASES if k % 2 == 0 else VIEW_CASES[::-1]:
                 out = Path(tmp) / f"{name.replace(' ', '_')}_{k}"
-                wall, _, _, cpu = launch(out, "--fast", "--duration", "60", *extra, client=client)
+                wall, _, _, cpu, _ = launch(out, "--fast", "--duration", "60", *extra, client=client)
                 walls[name].append(wall)
                 cpus[name].append(cpu)
         print(
@@ -204,6 +233,36 @@ def latency_and_drops(tmp, extra=(), env=None) -> float:
     print("real time, latency budget per hop, from the mocap pose's stamp to each event (sent by its node):")
     print_hops({s: s for s in sent[LEADER_POSE.name]}, sent)  # a pose's stamp is its origin
     return fast_wall
+
+
+FLOOR_DOMAIN = 96
+
+
+def floors(tmp: Path, rounds: int) -> int:
+    """7.: the real graph against its floor, the three interleaved in each round (the floor's
+    messages from the first round's bag)."""
+    import graph_floor
+
+    walls, cpus, payloads = {}, {}, None
+    for k in range(rounds):
+        wall, bag, _, _, loop_cpu = launch(tmp / f"floor_real_{k}", "--fast", "--duration", "60")
+        payloads = payloads or bag
+        cases = [("the graph", wall, loop_cpu)]
+        for how in graph_floor.HOWS:
+            cases.append((f"floor, {how}", *graph_floor.run(FLOOR_DOMAIN, how, payloads)))
+        for name, w, c in cases:
+            walls.setdefault(name, []).append(w)
+            for node, used in c.items():
+                cpus.setdefault(name, {}).setdefault(node, []).append(used)
+    periods, _ = graph_floor.periods()
+    print(f"one process per node, --fast 60 s ({periods} periods), {rounds} round(s), medians; CPU ms a period in the loop:")
+    nodes = sorted(cpus["the graph"], key=lambda n: -np.median(cpus["the graph"][n]))
+    print(f"  {'':18s} {'wall':>7s} {'x real':>7s} {'CPU':>6s} " + " ".join(f"{n[:10]:>10s}" for n in nodes))
+    for name, w in walls.items():
+        per = {n: 1e3 * np.median(cpus[name].get(n, [0.0])) / periods for n in nodes}
+        wall = np.median(w)
+        print(f"  {name:18s} {wall:6.2f}s {60 / wall:6.1f}x {sum(per.values()):6.2f} " + " ".join(f"{per[n]:10.2f}" for n in nodes))
+    return 0
 
 
 DELIVERY_TYPES = ("rosgraph_msgs/msg/Clock", "geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry")

@@ -26,6 +26,7 @@ def _bench(args) -> int:
         return paper(args.rest)
     script = BENCHMARKS[args.which]
     sys.argv = [str(script), *args.rest]
+    sys.path.insert(0, str(script.parent))  # as `python SCRIPT` has it: a benchmark's modules beside it
     try:
         runpy.run_path(str(script), run_name="__main__")
     except SystemExit as exc:
