@@ -1,9 +1,9 @@
 """The environment the supervisor gives every DMR process: Fast DDS reads the shipped profile;
 its lines come out whole; a niced launcher's nodes stay niced."""
 
-import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -125,9 +125,11 @@ finally:
 """
 
 
+AUTOGROUP = Path("/proc/sys/kernel/sched_autogroup_enabled")
+
+
 @pytest.mark.skipif(
-    not os.path.exists("/proc/sys/kernel/sched_autogroup_enabled")
-    or open("/proc/sys/kernel/sched_autogroup_enabled").read().strip() != "1",
+    not AUTOGROUP.exists() or AUTOGROUP.read_text().strip() != "1",
     reason="the kernel groups no processes by session here",
 )
 def test_a_niced_launchers_node_in_a_session_of_its_own_stays_niced():
