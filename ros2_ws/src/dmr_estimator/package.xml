@@ -10,7 +10,6 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>dmr_common</exec_depend>
   <exec_depend>dmr_dynamics</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

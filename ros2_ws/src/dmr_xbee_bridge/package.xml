@@ -11,7 +11,6 @@
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>dmr_common</exec_depend>
   <exec_depend>dmr_dynamics</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -43,10 +43,10 @@ import os
 import threading
 import time
 
-from dmr_common.conversions import seconds_to_stamp, yaw_to_quaternion
+from dmr_common import cdr
+from dmr_common.conversions import ground_pose, seconds_to_stamp
 from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.topics import CLOCK, FINISHED, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
-from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Empty
 
@@ -58,6 +58,13 @@ from dmr_xbee_bridge.robot_emulator import LINK_FAULTS, PacketLoss, PtyPort, Rob
 
 from .firmware_robot import AVR_LAG_LIMIT, AVR_LAGGING, FirmwareRobot
 from .scenario import PROCESS_FAULTS, Kill
+
+# the truth as dmr_common.cdr's named tuples, written as CDR (no rclpy message made)
+Odometry, Header = cdr.message_type(TRUTH_LEADER.type), cdr.message_type("std_msgs/msg/Header")
+PoseWithCovariance, TwistWithCovariance = (
+    cdr.message_type(f"geometry_msgs/msg/{t}") for t in ("PoseWithCovariance", "TwistWithCovariance")
+)
+Twist, Vector3 = (cdr.message_type(f"geometry_msgs/msg/{t}") for t in ("Twist", "Vector3"))
 
 
 class DMRSim(DMRNode):
@@ -148,8 +155,8 @@ class DMRSim(DMRNode):
         self.get_logger().info(f"robot serial port: {self.port.path}")
         print(f"dmr_sim: serial port {self.port.path}", flush=True)  # the launcher waits for this line
 
-        self.pub_leader = self.publisher(TRUTH_LEADER)
-        self.pub_follower = self.publisher(TRUTH_FOLLOWER)
+        self.pub_leader = self.publisher(TRUTH_LEADER, as_cdr=True)
+        self.pub_follower = self.publisher(TRUTH_FOLLOWER, as_cdr=True)
         self._started, self._stopping = threading.Event(), threading.Event()
         self._words, self._word = 0, threading.Condition()  # the launcher's /dmr/start after the first: odd while a node is dead
         self._late = 0  # words still to come that end holds which waited them out (frame_timeout)
@@ -334,15 +341,8 @@ class DMRSim(DMRNode):
             (self.pub_leader, "leader", (x1, y1, th1), (v1, w1)),
             (self.pub_follower, "follower", (q[0], q[1], q[2]), (v2, q_dot[2])),
         ):
-            msg = Odometry()
-            msg.header.stamp = stamp
-            msg.header.frame_id = WORLD_FRAME
-            msg.child_frame_id = child
-            msg.pose.pose.position.x, msg.pose.pose.position.y = float(x), float(y)
-            o = msg.pose.pose.orientation
-            o.x, o.y, o.z, o.w = yaw_to_quaternion(float(yaw))
-            msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)  # body frame (REP-105)
-            pub.publish(msg)
+            twist = Twist(Vector3(x=float(v)), Vector3(z=float(w)))  # body frame (REP-105)
+            pub.publish(Odometry(Header(stamp, WORLD_FRAME), child, PoseWithCovariance(ground_pose(x, y, yaw)), TwistWithCovariance(twist)))
 
     def diagnostics(self):
         hitch = abs(math.remainder(self.plant.q[3] - self.plant.q[2], 2 * math.pi))

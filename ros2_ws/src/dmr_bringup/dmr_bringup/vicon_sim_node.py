@@ -14,17 +14,20 @@ from __future__ import annotations
 
 import math
 
-from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds
+from dmr_common import cdr
+from dmr_common.conversions import ground_pose, pose_tuple, stamp_seconds
 from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, LEADER_TWIST, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
-from geometry_msgs.msg import PoseStamped, TwistStamped
-from nav_msgs.msg import Odometry
 
 from dmr_dynamics.faults import faults_from_json
 from dmr_dynamics.mocap import MOCAP_FAULTS, Mocap, MocapNoise
 
 from .scenario import MOCAP_OWN_NOISE, PAPER_VELOCITY_NOISE
+
+# its inputs and outputs as dmr_common.cdr's named tuples: rclpy's messages were most of its CPU
+Header, Twist, Vector3 = (cdr.message_type(f"{t}") for t in ("std_msgs/msg/Header", "geometry_msgs/msg/Twist", "geometry_msgs/msg/Vector3"))
+PoseStamped, TwistStamped = cdr.message_type(LEADER_POSE.type), cdr.message_type(LEADER_TWIST.type)
 
 
 class ViconSim(DMRNode):
@@ -54,17 +57,17 @@ class ViconSim(DMRNode):
         self._pending = {}  # stamp -> {"leader": msg, "follower": msg}
         self.schedule = RateSchedule(c["rate_hz"])
         self.published = 0
-        self.pose_pubs = {"leader": self.publisher(LEADER_POSE), "follower": self.publisher(FOLLOWER_POSE)}
-        self.twist_pub = self.publisher(LEADER_TWIST)
-        self.subscribe(TRUTH_LEADER, lambda msg: self._on_truth("leader", msg))
-        self.subscribe(TRUTH_FOLLOWER, lambda msg: self._on_truth("follower", msg))
+        self.pose_pubs = {"leader": self.publisher(LEADER_POSE, as_cdr=True), "follower": self.publisher(FOLLOWER_POSE, as_cdr=True)}
+        self.twist_pub = self.publisher(LEADER_TWIST, as_cdr=True)
+        self.subscribe(TRUTH_LEADER, lambda msg: self._on_truth("leader", msg), as_cdr=True)
+        self.subscribe(TRUTH_FOLLOWER, lambda msg: self._on_truth("follower", msg), as_cdr=True)
         self.subscribe(START, self._on_start)
 
     def _on_start(self, _msg):
         if self._start is None:
             self._start = self.now()
 
-    def _on_truth(self, name, msg: Odometry):
+    def _on_truth(self, name, msg):  # a nav_msgs/Odometry
         t = stamp_seconds(msg.header.stamp)
         entry = self._pending.setdefault(t, {})
         entry[name] = msg
@@ -76,7 +79,7 @@ class ViconSim(DMRNode):
             return
         self._measure(entry["leader"], entry["follower"])
 
-    def _measure(self, leader: Odometry, follower: Odometry):
+    def _measure(self, leader, follower):
         truth = leader.twist.twist
         # before the start, faults are not yet due
         t = stamp_seconds(leader.header.stamp) - self._start if self._start is not None else -math.inf
@@ -85,20 +88,14 @@ class ViconSim(DMRNode):
         unseen = (math.nan,) * 3
         self.unseen += sum(p is None for p in poses[:2])
         measured = {name: pose if pose is not None else unseen for name, pose in zip(("leader", "follower"), poses[:2])}
+        stamp = leader.header.stamp
         if self.cfg["publish_twist"] and (poses[2] is not None or lockstep):
-            twist = TwistStamped()
-            twist.header.stamp = leader.header.stamp
-            twist.header.frame_id = "leader"
-            twist.twist.linear.x, twist.twist.angular.z = poses[2] or (math.nan, math.nan)
-            self.twist_pub.publish(twist)
+            v, w = poses[2] or (math.nan, math.nan)
+            self.twist_pub.publish(TwistStamped(Header(stamp, "leader"), Twist(Vector3(x=v), Vector3(z=w))))
         for name in ("follower", "leader"):  # the leader's pose last: it triggers the estimator's step
             if measured[name] is unseen and not lockstep:
                 continue
-            msg = PoseStamped()
-            msg.header.stamp = leader.header.stamp
-            msg.header.frame_id = WORLD_FRAME
-            msg.pose = pose_msg(*measured[name])
-            self.pose_pubs[name].publish(msg)
+            self.pose_pubs[name].publish(PoseStamped(Header(stamp, WORLD_FRAME), ground_pose(*measured[name])))
         self.published += 1
 
     def diagnostics(self):

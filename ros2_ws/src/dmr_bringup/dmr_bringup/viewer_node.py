@@ -34,11 +34,10 @@ import itertools
 import queue
 import struct
 from collections import Counter
-from typing import NamedTuple
 
 import foxglove
-from builtin_interfaces.msg import Duration, Time
-from dmr_common.conversions import quaternion_to_yaw, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
+from dmr_common import cdr
+from dmr_common.conversions import pose_tuple, seconds_to_stamp, stamp_seconds, yaw_to_quaternion
 from dmr_common.node import NO_SUBSCRIPTION_EVENTS, OK, DMRNode, Param, ParameterError, PolledInputs, non_negative, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
@@ -65,6 +64,8 @@ from .bag import message_definition
 from .graph import BY_NAME
 from .scene import Scene
 
+Vector3Stamped, Vector3 = cdr.message_type(TRACKING_ERROR.type), cdr.message_type("geometry_msgs/msg/Vector3")
+Header = cdr.message_type("std_msgs/msg/Header")
 SCENE_INPUTS = BY_NAME["viewer"].subscribes  # tracked poses, reference, plan
 # messages a polled input holds between two batches, as many as a writer keeps (a viewer stalled
 # beyond that skips; the graph never waits)
@@ -126,7 +127,7 @@ class Viewer(DMRNode):
         self.address = f"ws://{cfg['host']}:{self.server.port}"
         self.markers_pub = self.publisher(MARKERS)
         self.path_pub = self.publisher(PATH)
-        self.error_pub = self.publisher(TRACKING_ERROR)
+        self.error_pub = self.publisher(TRACKING_ERROR, as_cdr=True)
         self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_CHANNEL)
         self.transforms_channel = foxglove.channels.FrameTransformsChannel(TRANSFORMS_CHANNEL)
         self.relayed = 0
@@ -185,8 +186,8 @@ class Viewer(DMRNode):
         if role == "plan":
             self._on_plan(deserialize_message(data, topic.msg_class))
         elif role is not None:
-            message = _reference_cdr(data) if role == "reference" else _pose_array(data)
-            for step in self.sync.add(role, stamp_seconds(message.stamp), message):
+            message = cdr.deserialize(data, topic.type)  # not rclpy's message: a tenth of the viewer's time
+            for step in self.sync.add(role, stamp_seconds(message.header.stamp), message):
                 self._draw(step.trigger, step.inputs["reference"])
 
     def _on_plan(self, plan):
@@ -209,10 +210,10 @@ class Viewer(DMRNode):
     def _draw(self, tracked, reference):
         if len(tracked.poses) != 2:
             return  # the estimator is not tracking (or rejected its input): nothing new to draw
-        self.scene.set_poses(*tracked.poses)
-        stamp = tracked.stamp
-        if reference is not None and reference.point is not None:
-            self.scene.set_reference_point(reference.point, stamp_seconds(stamp) - stamp_seconds(reference.stamp))
+        self.scene.set_poses(*(pose_tuple(p) for p in tracked.poses))
+        stamp = tracked.header.stamp
+        if reference is not None and reference.points:
+            self.scene.set_reference_point(reference.points[0], stamp_seconds(stamp) - stamp_seconds(reference.header.stamp))
         shapes = None
         # every markers_period of stamp time (the trails carry what lies between; the markers were
         # a quarter of the viewer's cost in the loop)
@@ -221,7 +222,7 @@ class Viewer(DMRNode):
             self.markers_pub.publish(_marker_array_cdr(shapes, stamp))
         error = self.scene.tracking_error()
         if error is not None:
-            self.error_pub.publish(_vector3_stamped_cdr(stamp, WORLD_FRAME, *error))
+            self.error_pub.publish(Vector3Stamped(Header(stamp, WORLD_FRAME), Vector3(*error)))
         if not (self.scene_channel.has_sinks() or self.transforms_channel.has_sinks()):
             return  # nobody watches: no Foxglove scene to build
         shapes = shapes or self.scene.shapes()
@@ -250,122 +251,6 @@ class Viewer(DMRNode):
         self.server.stop()
         if self._inputs_polled is not None:
             self._inputs_polled.destroy()
-
-
-class _Vector(NamedTuple):
-    x: float
-    y: float
-    z: float
-
-
-class _Quaternion(NamedTuple):
-    x: float
-    y: float
-    z: float
-    w: float
-
-
-class _StampedPoses(NamedTuple):
-    stamp: Time
-    poses: tuple  # ((x, y, yaw), ...)
-
-
-def _pose_array(data: bytes) -> _StampedPoses:
-    """The stamp and ground-plane poses of a geometry_msgs/PoseArray's CDR bytes, read with
-    struct: rclpy's deserialization (a Python object per field) was a tenth of the viewer's
-    Python time per period. CDR: a 4-byte encapsulation header, then the stamp, the frame_id
-    (length, bytes, NUL), the pose count (aligned to 4), the poses (7 doubles each, aligned to 8;
-    alignment counted from after the header)."""
-    if data[1] != 1:
-        raise ValueError("PoseArray CDR: not little endian")
-    sec, nanosec, length = struct.unpack_from("<iII", data, 4)
-    offset = 16 + length
-    offset += -(offset - 4) % 4
-    (n,) = struct.unpack_from("<I", data, offset)
-    offset += 4
-    offset += -(offset - 4) % 8
-    poses = []
-    for k in range(n):
-        x, y, _, qx, qy, qz, qw = struct.unpack_from("<7d", data, offset + 56 * k)
-        poses.append((x, y, quaternion_to_yaw(_Quaternion(qx, qy, qz, qw))))
-    return _StampedPoses(Time(sec=sec, nanosec=nanosec), tuple(poses))
-
-
-class _Transform(NamedTuple):
-    translation: _Vector
-    rotation: _Quaternion
-
-
-class _Twist(NamedTuple):
-    linear: _Vector
-    angular: _Vector
-
-
-class _Point(NamedTuple):
-    """A MultiDOFJointTrajectoryPoint's fields as dmr_controller.messages.from_point reads them."""
-
-    transforms: list
-    velocities: list
-    accelerations: list
-    time_from_start: Duration
-
-
-class _StampedPoint(NamedTuple):
-    stamp: Time
-    point: _Point | None  # the first point; None: the message has none
-
-
-def _reference_cdr(data: bytes) -> _StampedPoint:
-    """The stamp and first point of a trajectory_msgs/MultiDOFJointTrajectory's CDR bytes, read
-    with struct as _pose_array (rclpy built a Python object for each of the point's 38 numbers:
-    a fifth of the viewer's Python time per period). CDR: the header (stamp, frame_id), the joint
-    names (a count, then each string), the points (a count; each point's transforms, velocities
-    and accelerations as a count and 7 or 6 doubles each, aligned to 8 from after the 4-byte
-    encapsulation header; then time_from_start)."""
-    if data[1] != 1:
-        raise ValueError("MultiDOFJointTrajectory CDR: not little endian")
-    sec, nanosec = struct.unpack_from("<iI", data, 4)
-    offset = 12
-
-    def align(n):
-        nonlocal offset
-        offset += -(offset - 4) % n
-
-    def count():
-        nonlocal offset
-        align(4)
-        (n,) = struct.unpack_from("<I", data, offset)
-        offset += 4
-        return n
-
-    def doubles(n):
-        nonlocal offset
-        align(8)
-        values = struct.unpack_from(f"<{n}d", data, offset)
-        offset += 8 * n
-        return values
-
-    length = count()  # frame_id: its length, then its bytes (not `offset += count()`: count moves offset)
-    offset += length
-    for _ in range(count()):  # the joint names, each so
-        length = count()
-        offset += length
-    if count() == 0:
-        return _StampedPoint(Time(sec=sec, nanosec=nanosec), None)
-    transforms = []
-    for _ in range(count()):
-        v = doubles(7)
-        transforms.append(_Transform(_Vector(*v[:3]), _Quaternion(*v[3:])))
-    twists = []
-    for _ in range(2):  # velocities, then accelerations
-        twists.append([])
-        for _ in range(count()):
-            v = doubles(6)
-            twists[-1].append(_Twist(_Vector(*v[:3]), _Vector(*v[3:])))
-    align(4)
-    duration_sec, duration_nanosec = struct.unpack_from("<iI", data, offset)
-    point = _Point(transforms, *twists, Duration(sec=duration_sec, nanosec=duration_nanosec))
-    return _StampedPoint(Time(sec=sec, nanosec=nanosec), point)
 
 
 # a point of the plan or a trail is drawn in many messages: made once (most of a scene's cost)
@@ -503,19 +388,6 @@ def _marker_array_cdr(shapes, stamp) -> bytes:
 def _points_cdr(points, z) -> bytes:
     """A line's points (x, y) at height z as CDR geometry_msgs/Point doubles."""
     return struct.pack(f"<{3 * len(points)}d", *itertools.chain.from_iterable((x, y, z) for x, y in points))
-
-
-def _vector3_stamped_cdr(stamp, frame_id: str, x: float, y: float, z: float) -> bytes:
-    """A geometry_msgs/Vector3Stamped's CDR bytes, written with struct as the markers are
-    (rclpy's conversion from the Python message was most of what publishing the tracking error
-    cost). CDR: the encapsulation header, the stamp, frame_id (length, bytes, NUL), padding to 8
-    (counted from after the header), 3 doubles."""
-    frame = frame_id.encode()
-    out = bytearray(b"\x00\x01\x00\x00")
-    out.extend(struct.pack("<iII", stamp.sec, stamp.nanosec, len(frame) + 1) + frame + b"\x00")
-    out.extend(b"\x00" * (-(len(out) - 4) % 8))
-    out.extend(struct.pack("<3d", x, y, z))
-    return bytes(out)
 
 
 def _scene_update(shapes, when) -> fg.SceneUpdate:

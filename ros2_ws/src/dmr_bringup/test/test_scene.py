@@ -1,8 +1,6 @@
 import math
 
-import numpy as np
 import pytest
-from dmr_common.conversions import pose_msg, pose_tuple
 
 from dmr_bringup.scene import Scene, hitch_point
 from dmr_dynamics.model import DMRParams
@@ -97,76 +95,6 @@ def test_the_viewer_writes_the_markers_as_rclpy_would_serialize_them():
         scene.set_reference((t + 0.01, 0.2 * math.sin(t), 0.3))
         check(scene.shapes())
     assert any(len(s.points) == 20 for s in scene.shapes())  # the trails are full
-
-
-def test_the_viewer_reads_the_tracked_poses_from_their_cdr_as_rclpy_does():
-    """The viewer reads the estimator's PoseArray from its CDR bytes itself: the stamp and each
-    (x, y, yaw) as rclpy's deserialization and pose_tuple give them, for frame ids of every length
-    modulo the 8-byte alignment of the poses after them and for 0, 1 or 2 poses (an estimator not
-    tracking publishes none); a big-endian message is refused."""
-    from geometry_msgs.msg import PoseArray
-    from rclpy.serialization import deserialize_message, serialize_message
-
-    from dmr_bringup.viewer_node import _pose_array
-
-    rng = np.random.default_rng(3)
-    for length in range(12):
-        msg = PoseArray()
-        msg.header.frame_id = "w" * length
-        msg.header.stamp.sec, msg.header.stamp.nanosec = int(rng.integers(0, 2**31)), int(rng.integers(0, 10**9))
-        msg.poses = [pose_msg(*rng.normal(size=2), rng.uniform(-math.pi, math.pi)) for _ in range(length % 3)]
-        for pose in msg.poses:
-            pose.position.z = float(rng.normal())
-        data = serialize_message(msg)
-        ours, theirs = _pose_array(data), deserialize_message(data, PoseArray)
-        assert ours.stamp == theirs.header.stamp
-        assert ours.poses == tuple(pose_tuple(pose) for pose in theirs.poses)
-    with pytest.raises(ValueError, match="little endian"):
-        _pose_array(b"\x00\x00" + data[2:])
-
-
-def test_the_viewers_tracking_error_cdr_is_what_rclpy_reads():
-    """/dmr/tracking_error is written as CDR by the viewer itself: rclpy reads back the stamp, the
-    frame id and the three numbers, for frame ids of every length modulo the 8-byte alignment."""
-    from builtin_interfaces.msg import Time
-    from geometry_msgs.msg import Vector3Stamped
-    from rclpy.serialization import deserialize_message
-
-    from dmr_bringup.viewer_node import _vector3_stamped_cdr
-
-    for length in range(10):
-        stamp = Time(sec=7 + length, nanosec=123_456_789 - length)
-        values = (0.01 * length, -0.2, math.pi - length)
-        msg = deserialize_message(_vector3_stamped_cdr(stamp, "w" * length, *values), Vector3Stamped)
-        assert (msg.header.stamp, msg.header.frame_id) == (stamp, "w" * length)
-        assert (msg.vector.x, msg.vector.y, msg.vector.z) == values
-
-
-def test_the_viewer_reads_a_reference_from_its_cdr_as_rclpy_does():
-    """The viewer reads /dmr/reference's stamp and first point from the CDR bytes itself: the
-    controller's reference sample from it (from_point) is the one from rclpy's deserialization, for
-    frame ids and joint names of every length modulo the alignment; a message without points
-    gives no point."""
-    from rclpy.serialization import deserialize_message, serialize_message
-    from trajectory_msgs.msg import MultiDOFJointTrajectory
-
-    from dmr_bringup.viewer_node import _reference_cdr
-    from dmr_controller.messages import from_point, to_point
-    from dmr_controller.trajectory import make_trajectory
-
-    traj = make_trajectory({"type": "sinusoid", "speed": 0.15, "polar_origin": [-2.0, 0.0]}, 20.0, 0.05, 0.07)
-    for k in range(9):
-        msg = MultiDOFJointTrajectory()
-        msg.header.frame_id = "w" * k
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + k, 1000 * k
-        msg.joint_names = ["j" * (k + j) for j in range(k % 3)]
-        msg.points = [to_point(traj.sample(0.7 * k + 0.01 * j), 0.05, 0.07) for j in range(1 + k % 2)]
-        data = serialize_message(msg)
-        ours, theirs = _reference_cdr(data), deserialize_message(data, MultiDOFJointTrajectory)
-        assert ours.stamp == theirs.header.stamp
-        assert from_point(ours.point, (-2.0, 0.0)) == from_point(theirs.points[0], (-2.0, 0.0))
-    msg.points = []
-    assert _reference_cdr(serialize_message(msg)).point is None
 
 
 def test_the_reference_is_drawn_at_the_poses_stamp_even_on_the_polar_origin():

@@ -32,6 +32,16 @@ def pose_msg(x: float, y: float, yaw: float):
     return pose
 
 
+def ground_pose(x: float, y: float, yaw: float):
+    """pose_msg as dmr_common.cdr's named tuple (what a node that publishes CDR writes)."""
+    from .cdr import message_type
+
+    return message_type("geometry_msgs/msg/Pose")(
+        message_type("geometry_msgs/msg/Point")(float(x), float(y), 0.0),
+        message_type("geometry_msgs/msg/Quaternion")(*yaw_to_quaternion(float(yaw))),
+    )
+
+
 def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 

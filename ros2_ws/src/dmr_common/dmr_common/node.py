@@ -38,7 +38,7 @@ from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from . import handshake
+from . import cdr, handshake
 from .topics import CLOCK, DIAGNOSTICS, READY, Topic
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
@@ -160,12 +160,30 @@ class DMRNode(Node):
     # No QoS event handlers (rclpy adds two per publisher and subscription, and the executor walks
     # them on every wake: without them a lockstep period took 15 % less here). A QoS mismatch shows
     # as a topic the start handshake names as unmatched instead.
-    def publisher(self, topic: Topic):
-        return self.create_publisher(topic.msg_class, topic.name, topic.qos(writer=True), event_callbacks=NO_PUBLISHER_EVENTS)
+    def publisher(self, topic: Topic, as_cdr: bool = False):
+        """The publisher of `topic`; `as_cdr`: one that publishes dmr_common.cdr's named tuples
+        (their CDR bytes, no rclpy message made)."""
+        publisher = self.create_publisher(topic.msg_class, topic.name, topic.qos(writer=True), event_callbacks=NO_PUBLISHER_EVENTS)
+        return CdrPublisher(publisher, topic.type) if as_cdr else publisher
 
-    def subscribe(self, topic: Topic, callback, name: str | None = None, raw: bool = False, depth: int | None = None):
-        """Subscribe `topic` (under `name` when remapped by a parameter; `raw`: the CDR bytes).
+    def subscribe(self, topic: Topic, callback, name: str | None = None, raw: bool = False, depth: int | None = None, as_cdr: bool = False):
+        """Subscribe `topic` (under `name` when remapped by a parameter; `raw`: the CDR bytes;
+        `as_cdr`: the message read from them as dmr_common.cdr's named tuples, which have the
+        message's fields; bytes that are not one are logged and dropped).
         A node that reads /clock on simulated time sets its clock from that reader (clock_setter)."""
+        if as_cdr:
+            cdr.message_type(topic.type)  # its reader made now, not on the first message (a period's time)
+            act_on = callback
+
+            def callback(data):
+                try:
+                    msg = cdr.deserialize(data, topic.type)
+                except ValueError as exc:
+                    self.get_logger().error(f"{name or topic.name}: dropped, {exc}", throttle_duration_sec=2.0)
+                    return
+                act_on(msg)
+
+            raw = True
         if topic is CLOCK and self.get_parameter("use_sim_time").value:
             set_clock, act = self.clock_setter(), callback
 
@@ -249,6 +267,17 @@ class DMRNode(Node):
     def main(cls, args=None) -> int:
         """rclpy boilerplate: init, construct, spin until Ctrl-C / SIGTERM, then on_shutdown()."""
         return spin_nodes([cls], args)
+
+
+class CdrPublisher:
+    """An rclpy publisher of dmr_common.cdr's named tuples: writes their CDR, publishes the bytes."""
+
+    def __init__(self, publisher, type_name: str):
+        self.publisher, self.type_name = publisher, type_name
+        cdr.message_type(type_name)  # its writer made now, not on the first publish
+
+    def publish(self, msg):
+        self.publisher.publish(cdr.serialize(msg, self.type_name))
 
 
 class PolledInputs:

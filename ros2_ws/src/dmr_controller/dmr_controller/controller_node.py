@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import math
 
+from dmr_common import cdr
 from dmr_common.conversions import pose_tuple, stamp_seconds
 from dmr_common.node import ERROR, OK, DMRNode, Param, ParameterError, positive, status
 from dmr_common.stamp_sync import StampSync
 from dmr_common.topics import REFERENCE, TRACKED_POSES, VELOCITY_ESTIMATE, WHEEL_TORQUE, WHEEL_VOLTAGE, WHEELS
-from sensor_msgs.msg import JointState
 
 from dmr_dynamics.model import DMRModel, DMRParams, JackknifeError
 
@@ -34,6 +34,10 @@ from . import CONTROLLERS, default_config, make_controller
 from .base import CATCH_UP, RESUME_RAMP, Observation, ResumeRamp
 from .messages import from_point
 from .trajectory import carried
+
+# its inputs and its torque as dmr_common.cdr's named tuples, taken and written as CDR (rclpy's
+# messages: a Python object for each of the reference's numbers)
+JointState, Header = cdr.message_type(WHEEL_TORQUE.type), cdr.message_type("std_msgs/msg/Header")
 
 
 class ControllerNode(DMRNode):
@@ -71,11 +75,11 @@ class ControllerNode(DMRNode):
         self.zero_reason = "no estimate yet"
         self._last_estimate = None
         self._last_voltage = None  # stamp of the bridge's latest wheel-voltage message
-        self.pub = self.publisher(WHEEL_TORQUE)
-        self.subscribe(TRACKED_POSES, lambda m: self._on("poses", m))
-        self.subscribe(REFERENCE, lambda m: self._on("reference", m))
-        self.subscribe(VELOCITY_ESTIMATE, lambda m: self._on("estimate", m))
-        self.subscribe(WHEEL_VOLTAGE, self._on_voltage)
+        self.pub = self.publisher(WHEEL_TORQUE, as_cdr=True)
+        self.subscribe(TRACKED_POSES, lambda m: self._on("poses", m), as_cdr=True)
+        self.subscribe(REFERENCE, lambda m: self._on("reference", m), as_cdr=True)
+        self.subscribe(VELOCITY_ESTIMATE, lambda m: self._on("estimate", m), as_cdr=True)
+        self.subscribe(WHEEL_VOLTAGE, self._on_voltage, as_cdr=True)
 
     def _on_voltage(self, msg):
         # the newest stamp: a bridge working off a backlog publishes the voltage of an old command
@@ -128,12 +132,7 @@ class ControllerNode(DMRNode):
         else:
             self.zero_reason = ""
             self.steps += 1
-        msg = JointState()
-        msg.header.stamp = estimate.header.stamp
-        msg.name = list(WHEELS)
-        msg.effort = list(tau)
-        msg.velocity = speeds
-        self.pub.publish(msg)
+        self.pub.publish(JointState(Header(estimate.header.stamp), name=WHEELS, velocity=speeds, effort=tau))
 
     def diagnostics(self):
         if self._last_estimate is None or self.now() - self._last_estimate > self.cfg["input_timeout"]:

@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import math
 
-from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds, twist_covariance
+from dmr_common import cdr
+from dmr_common.conversions import ground_pose, pose_tuple, stamp_seconds, twist_covariance
 from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
@@ -38,11 +39,16 @@ from dmr_common.topics import (
     WHEELS,
     WORLD_FRAME,
 )
-from geometry_msgs.msg import PoseArray, TwistWithCovarianceStamped
 
 from dmr_dynamics.model import DMRParams
 
 from .particle_filter import ParticleFilter, PFConfig, warm
+
+# its inputs and outputs as dmr_common.cdr's named tuples, taken and written as CDR: rclpy's
+# messages cost more of its CPU than the filter's step
+PoseArray, Header = cdr.message_type(TRACKED_POSES.type), cdr.message_type("std_msgs/msg/Header")
+TwistWithCovarianceStamped = cdr.message_type(VELOCITY_ESTIMATE.type)
+TwistWithCovariance, Twist, Vector3 = (cdr.message_type(f"geometry_msgs/msg/{t}") for t in ("TwistWithCovariance", "Twist", "Vector3"))
 
 
 class EstimatorNode(DMRNode):
@@ -76,13 +82,13 @@ class EstimatorNode(DMRNode):
         self.sync = StampSync("leader", same, ("voltage",), exact=cfg["sync_stamps"], timeouts={"follower": stale, "twist": stale})
         self.schedule = RateSchedule(cfg["rate_hz"])  # a 100 Hz mocap stepped at rate_hz
         self.published = 0
-        self.poses_pub = self.publisher(TRACKED_POSES)
-        self.pub = self.publisher(VELOCITY_ESTIMATE)
-        self.subscribe(LEADER_POSE, lambda m: self._on("leader", m), cfg["leader_pose_topic"])
-        self.subscribe(FOLLOWER_POSE, lambda m: self._on("follower", m), cfg["follower_pose_topic"])
+        self.poses_pub = self.publisher(TRACKED_POSES, as_cdr=True)
+        self.pub = self.publisher(VELOCITY_ESTIMATE, as_cdr=True)
+        self.subscribe(LEADER_POSE, lambda m: self._on("leader", m), cfg["leader_pose_topic"], as_cdr=True)
+        self.subscribe(FOLLOWER_POSE, lambda m: self._on("follower", m), cfg["follower_pose_topic"], as_cdr=True)
         if cfg["use_twist"]:
-            self.subscribe(LEADER_TWIST, lambda m: self._on("twist", m), cfg["twist_topic"])
-        self.subscribe(WHEEL_VOLTAGE, lambda m: self._on("voltage", m))
+            self.subscribe(LEADER_TWIST, lambda m: self._on("twist", m), cfg["twist_topic"], as_cdr=True)
+        self.subscribe(WHEEL_VOLTAGE, lambda m: self._on("voltage", m), as_cdr=True)
 
     def _on(self, name, msg):
         if not self.inputs_matched():  # a respawn: until every input is heard (the voltage above all), no step on a guess
@@ -107,22 +113,14 @@ class EstimatorNode(DMRNode):
             self.get_logger().warn("not tracking the robots: no poses for the controller", throttle_duration_sec=2.0)
         stamp = leader.header.stamp  # the measurement's own stamp, exactly
         self._publish_poses(stamp, est, (x1, y1, th1), follower)
-        msg = TwistWithCovarianceStamped()
-        msg.header.stamp = stamp
-        msg.header.frame_id = "leader"
-        msg.twist.twist.linear.x, msg.twist.twist.angular.z = est.v, est.w
-        msg.twist.covariance = twist_covariance(est.covariance)
-        self.pub.publish(msg)
+        twist = Twist(Vector3(x=float(est.v)), Vector3(z=float(est.w)))
+        self.pub.publish(TwistWithCovarianceStamped(Header(stamp, "leader"), TwistWithCovariance(twist, twist_covariance(est.covariance))))
         self.published += 1
 
     def _publish_poses(self, stamp, est, leader, follower):
         measured_follower = pose_tuple(follower.pose) if follower is not None else (math.nan,) * 3
         tracked = self.filter.tracked_poses(est, leader, measured_follower)
-        msg = PoseArray()
-        msg.header.stamp = stamp
-        msg.header.frame_id = WORLD_FRAME
-        msg.poses = [pose_msg(*pose) for pose in tracked or ()]
-        self.poses_pub.publish(msg)
+        self.poses_pub.publish(PoseArray(Header(stamp, WORLD_FRAME), [ground_pose(*pose) for pose in tracked or ()]))
 
     def diagnostics(self):
         stats = self.filter.stats

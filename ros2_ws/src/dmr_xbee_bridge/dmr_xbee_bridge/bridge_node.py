@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 
+from dmr_common import cdr
 from dmr_common.conversions import seconds_to_stamp, stamp_seconds
 from dmr_common.node import ERROR, OK, WARN, DMRNode, Param, non_negative, one_of, positive, status
 from dmr_common.topics import CLOCK, WHEEL_TORQUE, WHEEL_VOLTAGE, WHEELS
-from sensor_msgs.msg import JointState
 
 from dmr_dynamics.model import DMRParams
 
@@ -27,6 +27,9 @@ from . import protocol as P
 from .command_policy import CommandPolicy
 from .link import SerialLink
 from .motor import MotorMap
+
+# the torque and the voltage as dmr_common.cdr's named tuples, taken and written as CDR
+JointState, Header = cdr.message_type(WHEEL_VOLTAGE.type), cdr.message_type("std_msgs/msg/Header")
 
 ZERO_FRAMES_AT_SHUTDOWN = 3
 _ROBOT = DMRParams()  # the motor constants' defaults, held once
@@ -85,8 +88,8 @@ class XBeeBridge(DMRNode):
         self.status_ok = 0
         self.status_failed = 0
 
-        self.voltage_pub = self.publisher(WHEEL_VOLTAGE)
-        self.subscribe(WHEEL_TORQUE, self._on_torque)
+        self.voltage_pub = self.publisher(WHEEL_VOLTAGE, as_cdr=True)
+        self.subscribe(WHEEL_TORQUE, self._on_torque, as_cdr=True)
         self.subscribe(CLOCK, self._on_clock)
         self._last_period = None  # lockstep: the stamp of the latest period sent (or recorded at 0 V)
         if cfg["keepalive"]:
@@ -96,7 +99,7 @@ class XBeeBridge(DMRNode):
             self._write(0.0, 0.0, False)
 
     # ------------------------------------------------------------------ inputs
-    def _on_torque(self, msg: JointState):
+    def _on_torque(self, msg):  # a sensor_msgs/JointState
         command = self._parse_torque(msg)
         stamp, now = stamp_seconds(msg.header.stamp), self.now()
         if command is not None and stamp > 0 and now - stamp > self.cfg["command_timeout"]:
@@ -123,7 +126,7 @@ class XBeeBridge(DMRNode):
             self._last_period = previous
             self._publish_voltage(seconds_to_stamp(previous), 0.0, 0.0)
 
-    def _parse_torque(self, msg: JointState):
+    def _parse_torque(self, msg):
         try:
             index = [list(msg.name).index(w) for w in WHEELS] if msg.name else [0, 1]
             tau = tuple(float(msg.effort[i]) for i in index)
@@ -185,11 +188,7 @@ class XBeeBridge(DMRNode):
         return True
 
     def _publish_voltage(self, stamp, u_right: float, u_left: float):
-        msg = JointState()
-        msg.header.stamp = stamp
-        msg.name = list(WHEELS)
-        msg.effort = [u_right, u_left]
-        self.voltage_pub.publish(msg)
+        self.voltage_pub.publish(JointState(Header(stamp), name=WHEELS, effort=(u_right, u_left)))
 
     def send_zero(self):
         """Zero-voltage frames straight to the port (used at shutdown, when ROS may be gone)."""
