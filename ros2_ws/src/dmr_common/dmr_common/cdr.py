@@ -118,6 +118,14 @@ def _write_string(value, out):
     out.append(0)
 
 
+def _read_each(read_one, n: int, data, offset):
+    values = []
+    for _ in range(n):
+        value, offset = read_one(data, offset)
+        values.append(value)
+    return tuple(values), offset
+
+
 def _field(type_text: str):
     """(reader, writer, default) of a field of the introspected type `type_text`."""
     found = re.fullmatch(r"sequence<(.+?)(?:, \d+)?>", type_text)
@@ -127,15 +135,13 @@ def _field(type_text: str):
 
         def read_sequence(data, offset):
             n, offset = _read_count(data, offset)
+            if n > len(data) - offset:  # every element takes a byte at least
+                raise ValueError("CDR: a sequence's count runs past the message")
             if code is not None:
                 if n == 0:
                     return (), offset
                 return _primitive(code, n)[0](data, offset)
-            values = []
-            for _ in range(n):
-                value, offset = read_one(data, offset)
-                values.append(value)
-            return tuple(values), offset
+            return _read_each(read_one, n, data, offset)
 
         def write_sequence(values, out):
             _write_count(len(values), out)
@@ -156,11 +162,7 @@ def _field(type_text: str):
         read_one, write_one, default = _field(inner)
 
         def read_array(data, offset):
-            values = []
-            for _ in range(count):
-                value, offset = read_one(data, offset)
-                values.append(value)
-            return tuple(values), offset
+            return _read_each(read_one, count, data, offset)
 
         def write_array(values, out):
             if len(values) != count:

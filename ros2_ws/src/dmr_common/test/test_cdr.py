@@ -87,5 +87,8 @@ def test_bad_bytes_are_a_value_error_and_trailing_bytes_are_not():
         cdr.deserialize(data[:-8], "geometry_msgs/msg/PoseStamped")
     with pytest.raises(ValueError, match="little-endian"):
         cdr.deserialize(b"\x00\x00" + data[2:], "geometry_msgs/msg/PoseStamped")
-    with pytest.raises(ValueError, match="past the message"):
+    with pytest.raises(ValueError, match="string's length runs past the message"):
         cdr.deserialize(data[:14] + bytes([200]) + data[15:], "geometry_msgs/msg/PoseStamped")  # frame_id's length
+    poses = cdr.serialize(cdr.message_type("geometry_msgs/msg/PoseArray")(), "geometry_msgs/msg/PoseArray")
+    with pytest.raises(ValueError, match="sequence's count runs past the message"):
+        cdr.deserialize(poses[:-4] + (2**31).to_bytes(4, "little"), "geometry_msgs/msg/PoseArray")

@@ -203,3 +203,50 @@ def test_a_sim_time_node_that_reads_clock_has_one_reader_and_its_clock_is_set_be
             node.destroy_node()
     finally:
         context.shutdown()
+
+
+def test_a_cdr_subscription_gets_named_tuples_drops_what_is_not_one_and_a_cdr_publisher_is_read_by_rclpy():
+    """subscribe(as_cdr=True): each message as dmr_common.cdr's named tuples; bytes that are not
+    one (a short message, a big-endian one) are dropped with an error logged, and the node goes
+    on to the next. publisher(as_cdr=True): what it writes, an rclpy subscriber reads as the message."""
+    from dmr_common import cdr
+    from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    context.init()
+    try:
+        reader = Probe(context=context)
+        seen, heard = [], []
+        reader.subscribe(LEADER_POSE, seen.append, as_cdr=True)
+        writer = DMRNode("writer", context=context)
+        raw = writer.publisher(LEADER_POSE)  # one writer: what it sends comes in order
+        pub = writer.publisher(FOLLOWER_POSE, as_cdr=True)
+        listener = rclpy.create_node("listener", context=context)
+        listener.create_subscription(PoseStamped, FOLLOWER_POSE.name, heard.append, FOLLOWER_POSE.qos())
+        executor = SingleThreadedExecutor(context=context)
+        for node in (reader, writer, listener):
+            executor.add_node(node)
+        Pose, Header = cdr.message_type(LEADER_POSE.type), cdr.message_type("std_msgs/msg/Header")
+        pose = Pose().pose
+        good = Pose(Header(frame_id="world"), pose._replace(position=pose.position._replace(x=1.5)))
+        for _ in range(300):  # until both readers are matched
+            if raw.get_subscription_count() and pub.publisher.get_subscription_count():
+                break
+            executor.spin_once(timeout_sec=0.01)
+        raw.publish(b"\x00\x01\x00\x00\x05")  # too short for a stamp
+        raw.publish(b"\x00\x00\x00\x00" + bytes(60))  # big endian
+        raw.publish(cdr.serialize(good, LEADER_POSE.type))
+        pub.publish(good)
+        for _ in range(300):
+            executor.spin_once(timeout_sec=0.01)
+            if seen and heard:
+                break
+        assert seen == [good] and isinstance(seen[0], Pose)
+        assert [(m.header.frame_id, m.pose.position.x, m.pose.orientation.w) for m in heard] == [("world", 1.5, 1.0)]
+        executor.shutdown()
+        for node in (reader, writer, listener):
+            node.destroy_node()
+    finally:
+        context.shutdown()
