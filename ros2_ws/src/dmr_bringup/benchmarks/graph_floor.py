@@ -2,9 +2,9 @@
 
 Each node of dmr_bringup.graph is a process of its own again, with its name, its topics and
 their QoS, its /clock reader (rclpy's TimeSource, or its own where the node reads /clock), its
-diagnostics and start handshake (DMRNode), but none of its work: a node publishes default
-messages on its periodic outputs (each the one sent 10 s into a real run's bag, as its bytes or
-as the message they make) as soon as it has this period's periodic inputs (and the last
+diagnostics and start handshake (DMRNode), but none of its work: a node publishes on its
+periodic outputs the message each carried 10 s into a real run's bag (as its bytes or as the
+message they make) as soon as it has this period's periodic inputs (and the last
 period's WHEEL_VOLTAGE). dmr_sim publishes /clock and the truth, then waits for the bridge's
 "frame" (a byte on a pipe, where the real one is a pty); the recorder and the viewer take their
 inputs in batches every poll_period, as theirs do, and write nothing (the viewer publishes the
@@ -13,9 +13,9 @@ what DDS and rclpy's deliveries cost on this machine: the real graph's nodes can
 not below.
 
 `how`: "message", every input of the other nodes taken as rclpy's Python message and every output
-published from one, as theirs are (the recorder and the viewer take CDR and write it, as theirs
-do); "raw", every input taken as CDR bytes and every output published as CDR bytes (the most a
-hand-written CDR reader and writer in every node could save).
+published from one, as the nodes did before dmr_common.cdr (the recorder and the viewer take CDR
+and write it, as theirs do); "raw", every input taken as CDR bytes and every output published as
+CDR bytes (what no decoding and no encoding at all would leave).
 """
 
 import os
