@@ -73,13 +73,23 @@ def imported_packages(package: str) -> set[str]:
     return names - {package}
 
 
+def named_message_packages(package: str) -> set[str]:
+    """Message packages a package loads by a type's name: every topic's in dmr_common.topics (its
+    message_class and dmr_common.cdr import them; the nodes reach them through these)."""
+    if package != "dmr_common":
+        return set()
+    from dmr_common import topics
+
+    return {t.type.split("/")[0] for t in vars(topics).values() if isinstance(t, topics.Topic)}
+
+
 @pytest.mark.parametrize("package", PACKAGES)
 def test_package_xml_declares_what_the_code_imports(package):
     root = ET.parse(REPO / "ros2_ws/src" / package / "package.xml").getroot()
     declared = {e.text for e in root.findall("exec_depend")}
     used = {
         PYTHON_KEYS.get(n, n)
-        for n in imported_packages(package)
+        for n in imported_packages(package) | named_message_packages(package)
         if n in PACKAGES or n in ROS_PACKAGES or n.endswith("_msgs") or n in PYTHON_KEYS
     }
     assert declared == used, f"missing from package.xml: {sorted(used - declared)}; declared, not imported: {sorted(declared - used)}"

@@ -12,10 +12,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>dmr_common</exec_depend>
   <exec_depend>dmr_dynamics</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>trajectory_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -11,14 +11,18 @@ one point, joints `leader` and `follower`). On simulated time in lockstep (`lock
 from __future__ import annotations
 
 import yaml
+from dmr_common import cdr
 from dmr_common.conversions import seconds_to_stamp, stamp_seconds
 from dmr_common.node import OK, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.topics import CLOCK, REFERENCE, START, TRAJECTORY, WORLD_FRAME
 from rosgraph_msgs.msg import Clock
-from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from .messages import JOINTS, to_point
 from .trajectory import PlanError, make_trajectory
+
+# the plan and the reference as dmr_common.cdr's named tuples, written as CDR (rclpy's messages:
+# a checked Python object for each of a point's 38 numbers)
+MultiDOFJointTrajectory, Header = cdr.message_type(REFERENCE.type), cdr.message_type("std_msgs/msg/Header")
 
 
 class TrajectoryPlanner(DMRNode):
@@ -54,8 +58,8 @@ class TrajectoryPlanner(DMRNode):
         self.t0 = None
         self._last_tick = None  # the latest /clock seen (not `_clock`: rclpy's Node has one)
         self.published = 0
-        self.plan_pub = self.publisher(TRAJECTORY)
-        self.ref_pub = self.publisher(REFERENCE)
+        self.plan_pub = self.publisher(TRAJECTORY, as_cdr=True)
+        self.ref_pub = self.publisher(REFERENCE, as_cdr=True)
         self.subscribe(START, self._on_start)
         self._publish_plan()
         if cfg["lockstep"]:
@@ -64,13 +68,10 @@ class TrajectoryPlanner(DMRNode):
             self.create_timer(self.period, self._on_timer)
 
     def _publish_plan(self):
-        msg = MultiDOFJointTrajectory()
-        msg.header.stamp = self.get_clock().now().to_msg()  # when it was planned; time_from_start counts from /dmr/start
-        msg.header.frame_id = WORLD_FRAME
-        msg.joint_names = list(JOINTS)
         n = int(round(self.cfg["duration"] / self.period)) + 1
-        msg.points = [to_point(self.traj.sample(k * self.period), self.cfg["h1"], self.cfg["h2"]) for k in range(n)]
-        self.plan_pub.publish(msg)
+        points = [to_point(self.traj.sample(k * self.period), self.cfg["h1"], self.cfg["h2"], cdr.message_type) for k in range(n)]
+        # stamped when it was planned; time_from_start counts from /dmr/start
+        self.plan_pub.publish(MultiDOFJointTrajectory(Header(self.get_clock().now().to_msg(), WORLD_FRAME), JOINTS, points))
 
     def _on_start(self, _msg):
         if self.t0 is None:
@@ -89,12 +90,8 @@ class TrajectoryPlanner(DMRNode):
     def _publish(self, now):
         if self.t0 is None:
             return
-        msg = MultiDOFJointTrajectory()
-        msg.header.stamp = seconds_to_stamp(now)
-        msg.header.frame_id = WORLD_FRAME
-        msg.joint_names = list(JOINTS)
-        msg.points = [to_point(self.traj.sample(now - self.t0), self.cfg["h1"], self.cfg["h2"])]
-        self.ref_pub.publish(msg)
+        point = to_point(self.traj.sample(now - self.t0), self.cfg["h1"], self.cfg["h2"], cdr.message_type)
+        self.ref_pub.publish(MultiDOFJointTrajectory(Header(seconds_to_stamp(now), WORLD_FRAME), JOINTS, [point]))
         self.published += 1
 
     def _on_timer(self):
