@@ -44,7 +44,7 @@ import threading
 import time
 
 from dmr_common import cdr
-from dmr_common.conversions import ground_pose, seconds_to_stamp
+from dmr_common.conversions import pose_msg, seconds_to_stamp
 from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.topics import CLOCK, FINISHED, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
 from rosgraph_msgs.msg import Clock
@@ -342,7 +342,11 @@ class DMRSim(DMRNode):
             (self.pub_follower, "follower", (q[0], q[1], q[2]), (v2, q_dot[2])),
         ):
             twist = Twist(Vector3(x=float(v)), Vector3(z=float(w)))  # body frame (REP-105)
-            pub.publish(Odometry(Header(stamp, WORLD_FRAME), child, PoseWithCovariance(ground_pose(x, y, yaw)), TwistWithCovariance(twist)))
+            pub.publish(
+                Odometry(
+                    Header(stamp, WORLD_FRAME), child, PoseWithCovariance(pose_msg(x, y, yaw, cdr.message_type)), TwistWithCovariance(twist)
+                )
+            )
 
     def diagnostics(self):
         hitch = abs(math.remainder(self.plant.q[3] - self.plant.q[2], 2 * math.pi))

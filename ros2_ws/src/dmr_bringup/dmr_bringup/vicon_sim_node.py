@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 from dmr_common import cdr
-from dmr_common.conversions import ground_pose, pose_tuple, stamp_seconds
+from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds
 from dmr_common.node import OK, WARN, DMRNode, Param, ParameterError, non_negative, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.topics import FOLLOWER_POSE, LEADER_POSE, LEADER_TWIST, START, TRUTH_FOLLOWER, TRUTH_LEADER, WORLD_FRAME
@@ -95,7 +95,7 @@ class ViconSim(DMRNode):
         for name in ("follower", "leader"):  # the leader's pose last: it triggers the estimator's step
             if measured[name] is unseen and not lockstep:
                 continue
-            self.pose_pubs[name].publish(PoseStamped(Header(stamp, WORLD_FRAME), ground_pose(*measured[name])))
+            self.pose_pubs[name].publish(PoseStamped(Header(stamp, WORLD_FRAME), pose_msg(*measured[name], cdr.message_type)))
         self.published += 1
 
     def diagnostics(self):

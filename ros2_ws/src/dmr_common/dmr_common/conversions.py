@@ -6,6 +6,8 @@ import math
 
 from builtin_interfaces.msg import Time
 
+from .topics import message_class
+
 
 def yaw_to_quaternion(yaw: float):
     """(x, y, z, w) of a rotation by yaw about z (REP-103)."""
@@ -21,24 +23,14 @@ def pose_tuple(pose) -> tuple[float, float, float]:
     return pose.position.x, pose.position.y, quaternion_to_yaw(pose.orientation)
 
 
-def pose_msg(x: float, y: float, yaw: float):
-    """The geometry_msgs/Pose of (x, y, yaw) on the ground plane (the inverse of pose_tuple)."""
-    from geometry_msgs.msg import Pose
-
-    pose = Pose()
-    pose.position.x, pose.position.y = float(x), float(y)
-    o = pose.orientation
-    o.x, o.y, o.z, o.w = yaw_to_quaternion(float(yaw))
-    return pose
-
-
-def ground_pose(x: float, y: float, yaw: float):
-    """pose_msg as dmr_common.cdr's named tuple (what a node that publishes CDR writes)."""
-    from .cdr import message_type
-
-    return message_type("geometry_msgs/msg/Pose")(
-        message_type("geometry_msgs/msg/Point")(float(x), float(y), 0.0),
-        message_type("geometry_msgs/msg/Quaternion")(*yaw_to_quaternion(float(yaw))),
+def pose_msg(x: float, y: float, yaw: float, make=message_class):
+    """The geometry_msgs/Pose of (x, y, yaw) on the ground plane (the inverse of pose_tuple);
+    `make`: the class of a message type, rclpy's (message_class) or dmr_common.cdr's named tuple
+    (cdr.message_type, for a node that publishes CDR): both are built by keyword."""
+    qx, qy, qz, qw = yaw_to_quaternion(float(yaw))
+    return make("geometry_msgs/msg/Pose")(
+        position=make("geometry_msgs/msg/Point")(x=float(x), y=float(y)),
+        orientation=make("geometry_msgs/msg/Quaternion")(x=qx, y=qy, z=qz, w=qw),
     )
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 
 from dmr_common import cdr
-from dmr_common.conversions import ground_pose, pose_tuple, stamp_seconds, twist_covariance
+from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds, twist_covariance
 from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
@@ -120,7 +120,7 @@ class EstimatorNode(DMRNode):
     def _publish_poses(self, stamp, est, leader, follower):
         measured_follower = pose_tuple(follower.pose) if follower is not None else (math.nan,) * 3
         tracked = self.filter.tracked_poses(est, leader, measured_follower)
-        self.poses_pub.publish(PoseArray(Header(stamp, WORLD_FRAME), [ground_pose(*pose) for pose in tracked or ()]))
+        self.poses_pub.publish(PoseArray(Header(stamp, WORLD_FRAME), [pose_msg(*pose, cdr.message_type) for pose in tracked or ()]))
 
     def diagnostics(self):
         stats = self.filter.stats
