@@ -25,8 +25,8 @@ from dmr_dynamics.mocap import MOCAP_FAULTS, Mocap, MocapNoise
 
 from .scenario import MOCAP_OWN_NOISE, PAPER_VELOCITY_NOISE
 
-# its inputs and outputs as dmr_common.cdr's named tuples: rclpy's messages were most of its CPU
-Header, Twist, Vector3 = (cdr.message_type(f"{t}") for t in ("std_msgs/msg/Header", "geometry_msgs/msg/Twist", "geometry_msgs/msg/Vector3"))
+# its inputs and outputs as dmr_common.cdr's named tuples: rclpy's messages were half of its CPU
+Header, Twist, Vector3 = (cdr.message_type(t) for t in ("std_msgs/msg/Header", "geometry_msgs/msg/Twist", "geometry_msgs/msg/Vector3"))
 PoseStamped, TwistStamped = cdr.message_type(LEADER_POSE.type), cdr.message_type(LEADER_TWIST.type)
 
 
