@@ -186,10 +186,8 @@ class Viewer(DMRNode):
         if role == "plan":
             self._on_plan(deserialize_message(data, topic.msg_class))
         elif role is not None:
-            try:
-                message = cdr.deserialize(data, topic.type)  # not rclpy's message: a tenth of the viewer's time
-            except ValueError as exc:
-                self.get_logger().error(f"{topic.name}: dropped, {exc}", throttle_duration_sec=2.0)
+            message = self.decoded(topic, data)  # not rclpy's message: a tenth of the viewer's time
+            if message is None:
                 return
             for step in self.sync.add(role, stamp_seconds(message.header.stamp), message):
                 self._draw(step.trigger, step.inputs["reference"])

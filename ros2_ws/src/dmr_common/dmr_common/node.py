@@ -176,12 +176,9 @@ class DMRNode(Node):
             act_on = callback
 
             def callback(data):
-                try:
-                    msg = cdr.deserialize(data, topic.type)
-                except ValueError as exc:
-                    self.get_logger().error(f"{name or topic.name}: dropped, {exc}", throttle_duration_sec=2.0)
-                    return
-                act_on(msg)
+                msg = self.decoded(topic, data, name)
+                if msg is not None:
+                    act_on(msg)
 
             raw = True
         if topic is CLOCK and self.get_parameter("use_sim_time").value:
@@ -196,6 +193,15 @@ class DMRNode(Node):
         )
         self._inputs = [*getattr(self, "_inputs", []), subscription]
         return subscription
+
+    def decoded(self, topic: Topic, data: bytes, name: str | None = None):
+        """`topic`'s message from its CDR bytes as dmr_common.cdr's named tuples; None, with an
+        error logged, when they are not one (a garbled message drives nothing)."""
+        try:
+            return cdr.deserialize(data, topic.type)
+        except ValueError as exc:
+            self.get_logger().error(f"{name or topic.name}: dropped, {exc}", throttle_duration_sec=2.0)
+            return None
 
     def clock_setter(self) -> Callable:
         """What sets this node's simulated clock from a rosgraph_msgs Clock or its CDR bytes, in
