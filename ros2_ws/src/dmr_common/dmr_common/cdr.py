@@ -30,9 +30,8 @@ from collections import namedtuple
 from collections.abc import Callable
 from typing import NamedTuple
 
-PRIMITIVES = {
+PRIMITIVES = {  # an octet is not one: rclpy's is bytes of one (_field)
     "boolean": "?",
-    "octet": "B",
     "char": "B",
     "uint8": "B",
     "int8": "b",
@@ -193,16 +192,17 @@ def _codec(name: str) -> Codec:
         read_byte, write_byte = _primitive("B", None)
         return Codec(cls, lambda data, offset: (cls(), read_byte(data, offset)[1]), lambda _msg, out: write_byte(0, out))
     parts = [_field(t) for t in fields.values()]
-    defaults = [_default(rclpy_class, f, t, d) for (f, t), (_, _, d) in zip(fields.items(), parts)]
+    instance = rclpy_class()
+    defaults = [_default(getattr(instance, f), t, d) for (f, t), (_, _, d) in zip(fields.items(), parts)]
     cls = namedtuple(rclpy_class.__name__, list(fields), defaults=defaults)
     values_of = operator.attrgetter(*fields) if len(fields) > 1 else lambda msg: (getattr(msg, next(iter(fields))),)
     # consecutive scalars of one size are one struct (a Point's x, y, z; a Time's sec, nanosec):
     # (struct, their size, how many) or (None, reader, writer) of any other field
     steps, kinds, k = [], list(fields.values()), 0
     while k < len(kinds):
-        size = struct.calcsize(PRIMITIVES[kinds[k]]) if kinds[k] in PRIMITIVES and kinds[k] != "octet" else None
+        size = struct.calcsize(PRIMITIVES[kinds[k]]) if kinds[k] in PRIMITIVES else None
         end = k + 1
-        while size and end < len(kinds) and kinds[end] in PRIMITIVES and kinds[end] != "octet":
+        while size and end < len(kinds) and kinds[end] in PRIMITIVES:
             if struct.calcsize(PRIMITIVES[kinds[end]]) != size:
                 break
             end += 1
@@ -238,9 +238,8 @@ def _codec(name: str) -> Codec:
     return Codec(cls, read, write)
 
 
-def _default(rclpy_class, field: str, type_text: str, fallback):
-    """The field's default as rclpy has it (a Quaternion's w is 1), in this module's types."""
-    value = getattr(rclpy_class(), field)
+def _default(value, type_text: str, fallback):
+    """A field's default `value` as rclpy has it (a Quaternion's w is 1), in this module's types."""
     if hasattr(value, "get_fields_and_field_types"):
         return fallback  # a nested message: its own named tuple's defaults
     if type_text == "octet":

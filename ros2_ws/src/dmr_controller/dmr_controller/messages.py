@@ -17,8 +17,7 @@ from .trajectory import RefSample, reference_sample
 
 JOINTS = ["leader", "follower"]
 
-# `make`: the class of a message type, rclpy's (message_class) or dmr_common.cdr's named tuple
-# (cdr.message_type, what the planner publishes): both are built by keyword
+# `make`: as dmr_common.conversions.pose_msg's (the planner's is cdr.message_type)
 
 
 def pose_transform(x, y, yaw, make=message_class):
