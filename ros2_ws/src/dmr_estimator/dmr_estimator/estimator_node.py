@@ -140,6 +140,8 @@ class EstimatorNode(DMRNode):
             w=f"{last.w:.4f}" if last else "nan",
             std_v=f"{math.sqrt(max(last.covariance[0, 0], 0)):.4f}" if last else "nan",
             covariance_scale=f"{self.filter.covariance_scale:.3f}",  # the published over the particles' (whiteness_rate)
+            # the share of a step still under the previous command, as the filter infers it (delay_rate)
+            **({"delay_share": f"{self.filter.delay_share:.3f}"} if self.filter.config.delay_rate > 0 else {}),
         )
 
 

@@ -39,8 +39,9 @@ drawn from the mocap pose again (`_carry`: the locally optimal proposal of a pos
 over a period and is measured with noise R; the weight is the pose's likelihood under Q + R, the
 follower's heading included), with the walk Q matched to the pose innovations (`_match_walk`)
 and never below what the model misses (`pose_model_error`, `heading_walk`) nor below a share of
-the mocap's noise (`PFConfig.walk_floor`); `delay_walk`, each particle's share of the period still under
-the previous command (an actuation delay, inferred like the bias); `adapt_rate`, process noise
+the mocap's noise (`PFConfig.walk_floor`); `delay_rate`, the robot's one share of the period still
+under the previous command (an actuation delay), inferred from the poses (`_follow_delay`; per
+particle instead, `delay_walk`, the cloud collapsed on a few shares and walked with them); `adapt_rate`, process noise
 from the velocity innovations beyond their expected scatter (covariance matching), and the walk's
 matching too, so that a filter whose model is wrong widens instead of claiming a certainty it
 does not have; a faster bias walk (1 mN m per step: a motor gain spread or a disturbance torque
@@ -99,7 +100,7 @@ MODEL_MISMATCH_LEVERS = {
     "carry_pose": True,
     "pose_model_error": 0.002,
     "adapt_rate": 0.05,
-    "delay_walk": 0.02,
+    "delay_rate": 0.2,
     "bias_walk": 0.001,
     "process_v": 0.006,
     "min_ess": 0.05,
@@ -130,6 +131,9 @@ class PFConfig:
     min_ess: float = 0.0  # temper the likelihood so that the effective sample size stays >= this * I (0: off)
     adapt_rate: float = 0.0  # covariance matching: weight of each step's innovation in the process noise (0: off)
     delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
+    delay_rate: float = 0.0  # one delay share for the robot instead, each step this far to the cloud's posterior mean (0: off)
+    delay_spread: float = 0.2  # ... std of each step's draws of the particles' shares around it
+    delay_init: float = 0.5  # ... its first value (half a period under the previous command)
     carry_pose: bool = False  # each particle carries its own pose from step to step, weighted by the mocap pose (_carry)
     whiteness_rate: float = 0.0  # carried poses: a step's weight in the heading innovations' whiteness (0: off)
     whiteness_bound: float = 2.0  # ... which scales the published covariance by at most this factor, either way
@@ -177,6 +181,9 @@ class PFConfig:
             "min_ess",
             "adapt_rate",
             "delay_walk",
+            "delay_rate",
+            "delay_spread",
+            "delay_init",
             "heading_walk",
             "position_walk_share",
             "heading_walk_share",
@@ -185,7 +192,7 @@ class PFConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"estimator.{name} must be a number >= 0, got {value!r}")
-        for name in ("min_ess", "adapt_rate", "whiteness_rate"):
+        for name in ("min_ess", "adapt_rate", "whiteness_rate", "delay_rate", "delay_init"):
             if getattr(self, name) > 1:
                 raise ValueError(f"estimator.{name} must be in [0, 1], got {getattr(self, name)!r}")
         if self.whiteness_rate > 0 and not self.carry_pose:
@@ -193,6 +200,8 @@ class PFConfig:
                 "estimator.whiteness_rate needs carry_pose: it watches the carried heading's innovations"
                 " (set whiteness_rate: 0.0 with carry_pose: false)"
             )
+        if self.delay_rate > 0 and self.delay_walk > 0:
+            raise ValueError("estimator.delay_rate and estimator.delay_walk are two models of the actuation delay: set one of them to 0.0")
         if self.whiteness_bound < 1:
             raise ValueError(f"estimator.whiteness_bound must be >= 1, got {self.whiteness_bound!r}")
         if not 0 < self.ess_threshold <= 1:
@@ -206,6 +215,12 @@ class PFConfig:
         for name in ("pose_likelihood", "carry_pose", "innovation_gate", "converge_first", "compiled"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"estimator.{name} must be true or false, got {getattr(self, name)!r}")
+
+    @property
+    def delayed(self) -> bool:
+        """The propagation blends the previous command in (an actuation delay): per particle
+        (`delay_walk`) or one for the robot (`delay_rate`)."""
+        return self.delay_walk > 0 or self.delay_rate > 0
 
     @property
     def position_std(self) -> float:
@@ -542,6 +557,7 @@ class ParticleFilter:
         self.last = None
         self._mean = self._cov = None  # estimate of the current step, once computed
         self.covariance_scale = 1.0  # the published covariance over the particles' (_covariance_scale)
+        self._delay_centre = self.config.delay_init  # with delay_rate: the robot's one share (_follow_delay); a new track keeps it
         self._lost = False  # see _track
         self._seen_at = None  # (leader, follower): time of each body's last accepted pose
         self._candidate, self._candidate_count = None, 0  # consecutive gated-out poses that agree
@@ -571,7 +587,10 @@ class ParticleFilter:
         w = w0 + cfg.init_w * self.rng.standard_normal(n)
         self.z = np.column_stack([v * math.cos(pose[2] - pose[3]), w])
         self.bias = cfg.bias_init * self.rng.standard_normal((n, 2))
-        self.delay_share = self.rng.random(n) if cfg.delay_walk > 0 else np.zeros(n)
+        if cfg.delay_walk > 0:
+            self.delay_shares = self.rng.random(n)
+        else:
+            self.delay_shares = np.full(n, self.delay_share if cfg.delay_rate > 0 else 0.0)
         if cfg.carry_pose:  # the first cloud of poses: the mocap pose and its noise
             self.poses = np.asarray(pose, dtype=float) + (self.rng.standard_normal((4, n)) * cfg.jitter_scale).T
             self._walk_var = self.config.walk_floor.copy()
@@ -674,11 +693,11 @@ class ParticleFilter:
         cfg, p, m = self.config, self.params, self.model
         lim = p.voltage_limit
         applied = np.array([[min(max(v, -lim), lim)] for v in voltage.tolist()])  # (2, 1): clipped, on floats
-        if cfg.delay_walk > 0:
+        if cfg.delayed:
             # each particle's share of the period still under the previous command (actuation delay):
             # the mean voltage over the period, which is what moves the robot over it
             previous = np.clip(self._previous_voltage, -lim, lim)[:, None]
-            applied = applied + (previous - applied) * self.delay_share[None, :]
+            applied = applied + (previous - applied) * self.delay_shares[None, :]
         drive = p.motor_gain * applied + self.bias.T  # (2, I)
         # each particle starts from its own draw of the (noisy) mocap pose, so that the spread of the
         # predictions carries the pose noise too, the hitch angle's above all
@@ -702,12 +721,15 @@ class ParticleFilter:
         # the step's normal draws in one call (the same stream as one call each, in this order): the
         # pose jitter (4, I), the process noise on z1, then on z2, the bias walk (I, 2)
         draws = self.rng.standard_normal(8 * n)
+        if cfg.delay_rate > 0:  # this step's shares, drawn around the robot's one (_follow_delay)
+            self._delay_draws = self._delay_centre + cfg.delay_spread * self.rng.standard_normal(n)
+            self.delay_shares = np.clip(self._delay_draws, 0.0, 1.0)
         propagated = self._propagate(self._pose, voltage, dt, draws[: 4 * n].reshape(4, n))  # (I, 6): the pose, then z
         # process noise on (v1, w1), expressed on z at the predicted hitch angle
         q_v, q_w = np.sqrt(np.array([cfg.process_v, cfg.process_w]) ** 2 + self._extra_q).tolist()
         self.bias += cfg.bias_walk * draws[6 * n :].reshape(n, 2)
         if cfg.delay_walk > 0:
-            self.delay_share = np.clip(self.delay_share + cfg.delay_walk * self.rng.standard_normal(n), 0.0, 1.0)
+            self.delay_shares = np.clip(self.delay_shares + cfg.delay_walk * self.rng.standard_normal(n), 0.0, 1.0)
         self._previous_voltage = np.asarray(voltage, dtype=float)
         # particles that diverged or reached the jack-knife get no weight (and are resampled away)
         moments = _kernels().prior_moments if cfg.compiled else self._prior_moments_numpy
@@ -787,6 +809,8 @@ class ParticleFilter:
             else:
                 self.poses = np.where(good[:, None], self._carry(propagated[:, :4], new_pose, accepted, normals), new_pose)
         self.z, self.weights, self._mean, self._cov = z, weights, mean, cov
+        if cfg.delay_rate > 0:
+            self._follow_delay()
         if ess < cfg.ess_threshold * n or cfg.ess_threshold >= 1.0:
             self._resample()
         return used
@@ -991,6 +1015,27 @@ class ParticleFilter:
         rho = self._heading_c1 / self._heading_c0 if self._heading_c0 > 0 else 0.0
         return min(max(prior_variance_ratio(rho, self._heading_u), 1.0 / bound), bound)
 
+    def _follow_delay(self):
+        """`delay_rate`: the robot has one actuation delay, so one share of the period still under
+        the previous command (`delay_share`), not one per particle. Each step draws the particles'
+        shares around it (`delay_spread`), and it moves `delay_rate` of the way to their posterior
+        mean: where the expected posterior mean is the share itself, the likelihood's slope there
+        is zero (the share that explains the poses best). Per particle (`delay_walk`), the cloud
+        collapses on a few shares at every resampling and then walks with them: three 40 s runs
+        of the linked robot (75 ms, a share of 0.75) ended at 0.55, 0.91 and 0.45, having passed
+        0.08-0.84 on the way, and its trial 1's w was 0.56x the measurement (worst of 12 seeds)
+        against 0.43x with the share fixed at the truth and 0.46x with this (session 24; the
+        README's "One delay for the robot")."""
+        spread = self.config.delay_spread
+        posterior_mean = float(np.dot(self.weights, self._delay_draws))
+        centre = self._delay_centre + self.config.delay_rate * (posterior_mean - self._delay_centre)
+        self._delay_centre = min(max(centre, -spread), 1.0 + spread)
+
+    @property
+    def delay_share(self) -> float:
+        """The share of a step still under the previous command, as `delay_rate` infers it."""
+        return min(max(self._delay_centre, 0.0), 1.0)
+
     def _tempered(self, loglik, logprior):
         """loglik * beta, beta in (0, 1] the largest that keeps the effective sample size at
         `min_ess` * I or more. Where the model is wrong the likelihood is sharper than the
@@ -1044,8 +1089,8 @@ class ParticleFilter:
             # the same draws in the same order as below, the rest in one kernel
             offsets = self.rng.random(n) if cfg.resampler == "stratified" else np.full(n, self.rng.random())
             normals = self.rng.standard_normal(self.z.shape) if cfg.roughening > 0 else np.zeros(self.z.shape)
-            self.z, self.bias, self.delay_share, self.poses = _kernels().resampled(
-                self.weights, offsets, np.ascontiguousarray(self.z), self.bias, self.delay_share, self.poses, normals, cfg.roughening,
+            self.z, self.bias, self.delay_shares, self.poses = _kernels().resampled(
+                self.weights, offsets, np.ascontiguousarray(self.z), self.bias, self.delay_shares, self.poses, normals, cfg.roughening,
                 n ** (-0.5),
             )  # fmt: skip
             self.weights = np.full(n, 1.0 / n)
@@ -1057,7 +1102,7 @@ class ParticleFilter:
             idx = systematic_indices(self.weights, self.rng, stratified=cfg.resampler == "stratified")
         self.z = self.z[idx]
         self.bias = self.bias[idx]
-        self.delay_share = self.delay_share[idx]
+        self.delay_shares = self.delay_shares[idx]
         self.poses = self.poses[idx]
         self.weights = np.full(n, 1.0 / n)
         self.stats["resampled"] += 1

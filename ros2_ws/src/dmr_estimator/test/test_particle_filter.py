@@ -212,9 +212,9 @@ def test_the_compiled_resampling_is_the_numpy_one_bit_for_bit():
                 for compiled in (True, False):
                     pf = ParticleFilter(config=PFConfig(compiled=compiled, resampler=resampler, roughening=roughening), seed=11)
                     pf.weights = weights / weights.sum()
-                    pf.z, pf.bias, pf.delay_share, pf.poses = (a.copy() for a in states)
+                    pf.z, pf.bias, pf.delay_shares, pf.poses = (a.copy() for a in states)
                     pf._resample()
-                    results.append((pf.z, pf.bias, pf.delay_share, pf.poses, pf.weights, pf.rng.random()))
+                    results.append((pf.z, pf.bias, pf.delay_shares, pf.poses, pf.weights, pf.rng.random()))
                 assert results[0][3].shape == (n, carried)
                 for ours, theirs in zip(*results):
                     assert np.array_equal(ours, theirs)
@@ -362,6 +362,10 @@ def test_config_validation():
         ({"whiteness_rate": 0.01}, "whiteness_rate needs carry_pose"),
         ({"carry_pose": True, "whiteness_rate": 1.5}, "whiteness_rate"),
         ({"carry_pose": True, "whiteness_bound": 0.5}, "whiteness_bound"),
+        ({"delay_rate": 1.5}, "delay_rate"),
+        ({"delay_init": -0.1}, "delay_init"),
+        ({"delay_spread": -0.1}, "delay_spread"),
+        ({"delay_rate": 0.2, "delay_walk": 0.02}, "two models of the actuation delay"),
     ]:
         with pytest.raises(ValueError, match=key):
             PFConfig(**bad)
@@ -432,7 +436,8 @@ def test_carried_poses_bring_trial_1s_w_within_half_the_measurement(plant):
 def test_a_carried_position_walks_at_least_by_the_mocap_noise():
     """PFConfig.walk_floor: a walk below the mocap's noise is one covariance matching cannot tell from
     noise; assumed away (position_walk_share 0: the floor is pose_model_error's 2 mm against
-    trial 1's 4 mm of noise), the harder robot's trial 1 is overconfident (mean of six seeds)."""
+    trial 1's 4 mm of noise), the harder robot's trial 1 is less honest (mean of six seeds: 0.91
+    against 0.94; below 0.90 with the delay per particle, before session 24)."""
     runs = {
         share: np.mean(
             [
@@ -444,7 +449,7 @@ def test_a_carried_position_walks_at_least_by_the_mocap_noise():
         )
         for share in (0.0, 1.0)
     }
-    assert runs[0.0] < 0.90 < runs[1.0], runs
+    assert runs[0.0] + 0.015 < runs[1.0] and runs[1.0] > 0.92, runs
 
 
 def test_with_carried_poses_covariance_matching_keeps_the_harder_robot_honest():
@@ -524,13 +529,18 @@ def test_with_carried_poses_tempering_keeps_a_surprise_from_collapsing_the_cloud
     """A carried pose is weighted by a likelihood as sharp as Q + R: at a turn the prediction
     missed (idealised plant, trial 3, seed 2, t = 17.9 s) every weight but one underflowed and the
     filter claimed w to 1.3 mrad/s while 0.44 rad/s off (NEES 1.3e5). Tempering to an effective
-    sample size of 5 % (min_ess, among the levers) keeps the cloud: no step's NEES above 100."""
+    sample size of 5 % (min_ess, among the levers) keeps the cloud: no step's NEES above 100.
+    That was with the delay per particle (delay_walk), as here. With the levers' one delay for the
+    robot, whose shares are drawn anew each step, no run collapsed untempered (12 seeds of four
+    plant-trials, the worst NEES 52): the draws keep the cloud diverse. Tempering stays, for a
+    surprise that diversity does not cover."""
+    per_particle_delay = {**MODEL_MISMATCH_LEVERS, "delay_rate": 0.0, "delay_walk": 0.02}
 
     def worst_nees(**levers):
         s = simulate(load_scenario("trial3_waypoints").with_(plant={}, estimator_params=levers, duration=40.0, seed=2)).series
         return float(nees_series(s, s["t"] >= 10.0).max())
 
-    untempered, tempered = worst_nees(**{**MODEL_MISMATCH_LEVERS, "min_ess": 0.0}), worst_nees(**MODEL_MISMATCH_LEVERS)
+    untempered, tempered = worst_nees(**{**per_particle_delay, "min_ess": 0.0}), worst_nees(**per_particle_delay)
     assert tempered < 100 < 1e4 < untempered, (tempered, untempered)
 
 
@@ -562,10 +572,49 @@ def test_at_the_graphs_latency_the_loop_is_near_the_one_with_ideal_velocities():
 
 
 def test_inferring_the_actuation_delay_recovers_the_yaw_rate():
+    """Per particle (delay_walk) or one for the robot (delay_rate, the levers'), on the idealised
+    plant at the linked robot's delay."""
     delayed = {"actuation_delay": 0.075}  # the realistic robot's, and the real-time graph's latency
-    off, on = _filtered("trial1_sinusoid", delayed), _filtered("trial1_sinusoid", delayed, delay_walk=0.02)
-    ratio = {m: r["estimation_rmse"]["w"] / r["measurement_rmse"]["w"] for m, r in (("off", off), ("on", on))}
-    assert ratio["on"] < 0.8 * ratio["off"] and ratio["on"] < 0.5, ratio
+    runs = {
+        "off": _filtered("trial1_sinusoid", delayed),
+        "per particle": _filtered("trial1_sinusoid", delayed, delay_walk=0.02),
+        "one": _filtered("trial1_sinusoid", delayed, delay_rate=0.2),
+    }
+    ratio = {m: r["estimation_rmse"]["w"] / r["measurement_rmse"]["w"] for m, r in runs.items()}
+    for model in ("per particle", "one"):
+        assert ratio[model] < 0.8 * ratio["off"] and ratio[model] < 0.5, ratio
+
+
+def _inferred_delay_share(delay: float) -> float:
+    """delay_rate's share, the mean of its second half, of a robot with this actuation delay (s)
+    driven open loop by wheel voltages that jump every period (what shows a delay)."""
+    from dmr_dynamics.mocap import Mocap, MocapNoise
+    from dmr_dynamics.plant import PlantEffects
+
+    T = 0.1
+    plant = Plant(effects=PlantEffects(actuation_delay=delay))
+    mocap = Mocap(MocapNoise(position=0.001, heading=0.01), seed=3)
+    pf = ParticleFilter(config=PFConfig(**{**MODEL_MISMATCH_LEVERS, "delay_walk": 0.0, "delay_rate": 0.2}), seed=1)
+    rng = np.random.default_rng(2)
+    voltage, shares = (0.0, 0.0), []
+    for k in range(300):
+        q, z = plant.q, plant.z
+        leader, follower, measured = mocap.measure(plant.model.leader_pose(q), tuple(q[:3]), plant.model.leader_velocity(q, z), k * T)
+        pf.update(k * T, (*leader, follower[2]), voltage, measured)
+        shares.append(pf.delay_share)
+        turn = 0.3 * math.sin(0.4 * k * T)  # a slow weave at about 0.25 m/s
+        voltage = tuple(1.0 + side * turn + rng.uniform(-0.5, 0.5) for side in (1.0, -1.0))
+        plant.step(T, voltage)
+    return float(np.mean(shares[150:]))
+
+
+def test_one_delay_for_the_robot_follows_its_actuation_delay():
+    """delay_rate: no delay is found near none, and a longer delay as a larger share. The share is
+    the blend of the two commands' mean that explains the poses, not the delay over the period:
+    the poses integrate a period's early voltage longer than its late one (25 ms: about 0.45
+    here, 50 ms about 0.8; in the closed loop, smoother, 50 ms about 0.47)."""
+    none, short, longer = (_inferred_delay_share(d) for d in (0.0, 0.025, 0.05))
+    assert none < 0.25 and short > none + 0.15 and longer > short + 0.15, (none, short, longer)
 
 
 def test_covariance_matching_widens_an_overconfident_filter_and_leaves_a_right_one():
