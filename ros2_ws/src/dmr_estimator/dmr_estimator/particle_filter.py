@@ -146,7 +146,7 @@ class PFConfig:
     gate_heading: float = 0.3  # rad ... plus this, per heading
     ride_through: float = 0.3  # s a body may go unseen (occluded, gated out) on the prediction alone
     reacquire_frames: int = 3  # consecutive rejected poses that agree with each other: a new track there
-    converged_std_v: float = 0.05  # m/s: after a loss, tracking resumes once the std of v1 is below this
+    converged_std_v: float = 0.05  # m/s: the std of v1 under which the estimate counts as converged (a loss ends, delay_rate follows)
     converge_first: bool = False  # the first track waits for that too (a respawned estimator: the robots are moving)
     compiled: bool = True  # numba's kernels (the propagation, the step's arithmetic, the resampling); False: the numpy reference
 
@@ -1025,7 +1025,12 @@ class ParticleFilter:
         of the linked robot (75 ms, a share of 0.75) ended at 0.55, 0.91 and 0.45, having passed
         0.08-0.84 on the way, and its trial 1's w was 0.56x the measurement (worst of 12 seeds)
         against 0.43x with the share fixed at the truth and 0.46x with this (session 24; the
-        README's "One delay for the robot")."""
+        README's "One delay for the robot"). The share waits until std(v1) is below
+        `converged_std_v`: in the start's transient a velocity error and a delay explain the poses
+        alike, and a share learnt there kept one run's v (the harder robot's trial 1, seed 18) at
+        0.40x the measurement for 14 s, 0.14x with the wait."""
+        if self._cov[0, 0] > self.config.converged_std_v**2:
+            return
         spread = self.config.delay_spread
         posterior_mean = float(np.dot(self.weights, self._delay_draws))
         centre = self._delay_centre + self.config.delay_rate * (posterior_mean - self._delay_centre)

@@ -585,16 +585,17 @@ def test_inferring_the_actuation_delay_recovers_the_yaw_rate():
         assert ratio[model] < 0.8 * ratio["off"] and ratio[model] < 0.5, ratio
 
 
-def _inferred_delay_share(delay: float) -> float:
+def _inferred_delay_share(delay: float, **config) -> float:
     """delay_rate's share, the mean of its second half, of a robot with this actuation delay (s)
-    driven open loop by wheel voltages that jump every period (what shows a delay)."""
+    driven open loop by wheel voltages that jump every period (what shows a delay); `config`
+    overrides the filter's."""
     from dmr_dynamics.mocap import Mocap, MocapNoise
     from dmr_dynamics.plant import PlantEffects
 
     T = 0.1
     plant = Plant(effects=PlantEffects(actuation_delay=delay))
     mocap = Mocap(MocapNoise(position=0.001, heading=0.01), seed=3)
-    pf = ParticleFilter(config=PFConfig(**{**MODEL_MISMATCH_LEVERS, "delay_walk": 0.0, "delay_rate": 0.2}), seed=1)
+    pf = ParticleFilter(config=PFConfig(**{**MODEL_MISMATCH_LEVERS, "delay_walk": 0.0, "delay_rate": 0.2, **config}), seed=1)
     rng = np.random.default_rng(2)
     voltage, shares = (0.0, 0.0), []
     for k in range(300):
@@ -615,6 +616,13 @@ def test_one_delay_for_the_robot_follows_its_actuation_delay():
     here, 50 ms about 0.8; in the closed loop, smoother, 50 ms about 0.47)."""
     none, short, longer = (_inferred_delay_share(d) for d in (0.0, 0.025, 0.05))
     assert none < 0.25 and short > none + 0.15 and longer > short + 0.15, (none, short, longer)
+
+
+def test_the_delay_waits_for_the_velocity_to_converge():
+    """A share learnt while the cloud still disagrees on v1 confounds a velocity error with a
+    delay: the share stays where it starts until std(v1) is below converged_std_v."""
+    never_converged = _inferred_delay_share(0.05, converged_std_v=1e-9)
+    assert never_converged == PFConfig.delay_init, never_converged
 
 
 def test_covariance_matching_widens_an_overconfident_filter_and_leaves_a_right_one():
