@@ -250,9 +250,12 @@ class Viewer(DMRNode):
         )
 
     def on_shutdown(self):
-        self.server.stop()
         if self._inputs_polled is not None:
+            # what came in since the last batch: a lockstep run's last poses come in after it, and
+            # their scene and tracking errors were missing from one composed run's bag in four
+            self._poll()
             self._inputs_polled.destroy()
+        self.server.stop()
 
 
 # a point of the plan or a trail is drawn in many messages: made once (most of a scene's cost)
