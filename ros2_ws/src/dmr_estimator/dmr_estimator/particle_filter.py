@@ -587,10 +587,8 @@ class ParticleFilter:
         w = w0 + cfg.init_w * self.rng.standard_normal(n)
         self.z = np.column_stack([v * math.cos(pose[2] - pose[3]), w])
         self.bias = cfg.bias_init * self.rng.standard_normal((n, 2))
-        if cfg.delay_walk > 0:
-            self.delay_shares = self.rng.random(n)
-        else:
-            self.delay_shares = np.full(n, self.delay_share if cfg.delay_rate > 0 else 0.0)
+        # per particle (delay_walk) a random first share each; with delay_rate each step draws them anew
+        self.delay_shares = self.rng.random(n) if cfg.delay_walk > 0 else np.zeros(n)
         if cfg.carry_pose:  # the first cloud of poses: the mocap pose and its noise
             self.poses = np.asarray(pose, dtype=float) + (self.rng.standard_normal((4, n)) * cfg.jitter_scale).T
             self._walk_var = self.config.walk_floor.copy()
