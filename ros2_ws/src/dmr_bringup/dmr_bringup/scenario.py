@@ -8,14 +8,17 @@ case: measurement_noise        # nominal | measurement_noise | unmodeled_dynamic
 controller: robust             # robust | smc | paper | paper_smc | pid | pd | lyapunov
 controller_params: {}          # overrides of the controller's config fields
 estimator: particle_filter     # particle_filter | measured | ideal
-estimator_params: {}           # overrides of the particle filter's config (PFConfig fields)
+estimator_params: {}           # overrides of the particle filter's config (PFConfig fields), and
+                               # levers: true|false, MODEL_MISMATCH_LEVERS beneath them (default:
+                               # false in simulation, true on hardware)
 duration: 60.0                 # s
 seed: 1
 rate_hz: 10.0                  # control and link rate
 transient: 10.0                # s excluded from the steady-state metrics
 noise: {position: 0.001, heading: 0.005, velocity: 0.1, yaw_rate: 0.3}
 initial_offset: {x: -0.05, y: 0.05, theta: 0.1}
-plant: {m1: 0.8, coulomb_friction: 0.004, actuation_delay: 0.05}   # the true robot, over the case
+plant: {m1: 0.8, coulomb_friction: 0.004, actuation_delay: 0.05}   # the true robot, over the case;
+                               # or one of ROBOTS by name: plant: realistic
 faults:                        # what goes wrong, when (s), where it happens (dmr_dynamics.faults)
   - {type: outlier, at: 20.0, body: leader, offset: 0.3, flip_heading: true}   # mocap: a marker swap
   - {type: occlusion, at: 30.0, duration: 0.5, body: follower}
@@ -75,7 +78,8 @@ ROBOTS = {
     "realistic": REALISTIC_ROBOT,
     "harder": HARDER_ROBOT,
     "realistic+link": LINKED_ROBOT,
-}  # plants the estimator is measured on
+}  # plants the estimator is measured on; a scenario's `plant:` may name one
+LEVERS_KEY = "levers"  # estimator_params.levers: MODEL_MISMATCH_LEVERS on or off (pf_config)
 
 
 @dataclass(frozen=True)
@@ -201,8 +205,17 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
     vel = (0.0, 0.0) if case == "nominal" else PAPER_VELOCITY_NOISE
     noise_defaults = {"position": pos, "heading": head, "velocity": vel[0], "yaw_rate": vel[1]}
     noise = _sub(MocapNoise, "noise", {**noise_defaults, **(data.get("noise") or {})})
-    for key in ("controller_params", "estimator_params", "plant"):
-        if not isinstance(data.get(key, {}) or {}, dict):
+    plant = data.get("plant") or {}
+    if isinstance(plant, str):
+        if plant not in ROBOTS:
+            raise ValueError(f"scenario key 'plant' must be a mapping or one of {', '.join(ROBOTS)}, got {plant!r}")
+        plant = ROBOTS[plant]
+    for key, value in (
+        ("controller_params", data.get("controller_params")),
+        ("estimator_params", data.get("estimator_params")),
+        ("plant", plant),
+    ):
+        if not isinstance(value or {}, dict):
             raise ValueError(f"scenario key '{key}' must be a mapping")
     faults = data.get("faults") or []
     if not isinstance(faults, list):
@@ -227,7 +240,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         transient=_number("transient", data.get("transient", 10.0)),
         noise=noise,
         initial_offset=_sub(Offset, "initial_offset", data.get("initial_offset")),
-        plant=dict(data.get("plant") or {}),
+        plant=dict(plant),
         faults=tuple(checked),
     )
     try:
@@ -235,7 +248,12 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         scenario.effects()
     except (TypeError, ValueError) as exc:
         raise ValueError(f"scenario key 'plant': {exc}") from exc
-    check_fields(PFConfig, scenario.estimator_params, "unknown key(s) in 'estimator_params'")
+    own = dict(scenario.estimator_params)
+    if not isinstance(own.pop(LEVERS_KEY, False), bool):
+        raise ValueError(
+            f"scenario key 'estimator_params.{LEVERS_KEY}' must be true or false, got {scenario.estimator_params[LEVERS_KEY]!r}"
+        )
+    check_fields(PFConfig, own, "unknown key(s) in 'estimator_params'")
     return scenario
 
 
@@ -310,7 +328,10 @@ def pf_config(scenario: Scenario, levers: bool = False) -> PFConfig:
     """The filter's noise model from the scenario's noise, plus its `estimator_params` overrides;
     with `levers`, MODEL_MISMATCH_LEVERS beneath those overrides (what `./dmr launch hardware`
     runs: a real robot is never its model, and on robots unlike it the paper's filter claims a
-    certainty it does not have; the figures: README, "The velocity estimator")."""
+    certainty it does not have; the figures: README, "The velocity estimator"). The scenario's
+    own `estimator_params.levers`, where it says, wins over `levers`."""
+    own = dict(scenario.estimator_params)
+    levers = own.pop(LEVERS_KEY, levers)
     n = scenario.noise
     base = {
         "sigma_v": max(n.velocity, 1e-3),
@@ -318,7 +339,7 @@ def pf_config(scenario: Scenario, levers: bool = False) -> PFConfig:
         "sigma_position": max(n.position, 5e-4),
         "sigma_heading": max(n.heading, 2e-3),
     }
-    return PFConfig(**{**base, **(MODEL_MISMATCH_LEVERS if levers else {}), **scenario.estimator_params})
+    return PFConfig(**{**base, **(MODEL_MISMATCH_LEVERS if levers else {}), **own})
 
 
 def shipped_scenarios() -> list[str]:

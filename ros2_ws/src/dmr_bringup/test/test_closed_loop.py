@@ -9,9 +9,11 @@ import pytest
 
 from dmr_bringup.closed_loop import simulate
 from dmr_bringup.scenario import (
+    HARDER_ROBOT,
     LINKED_ROBOT,
     PAPER_TRIALS,
     REALISTIC_ROBOT,
+    ROBOTS,
     MocapNoise,
     Offset,
     load_scenario,
@@ -160,6 +162,9 @@ def test_metrics_and_measurement_rmse():
         ({"duration": "long"}, "duration"),
         ({"estimator": "kalman"}, "estimator"),
         ({"plant": {"m1": -1}}, "m1"),
+        ({"plant": "mars"}, "'plant' must be a mapping or one of idealised, realistic, harder"),
+        ({"estimator_params": {"levers": "yes"}}, "estimator_params.levers' must be true or false"),
+        ({"estimator_params": {"levers": True, "bias_wlak": 1}}, "bias_wlak"),
     ],
 )
 def test_bad_scenarios_name_the_key(change, message):
@@ -291,6 +296,23 @@ def test_hardware_runs_the_filter_with_the_model_mismatch_levers():
     assert in_sim["sigma_position"] == on_robot["sigma_position"]  # the noise model is the scenario's either way
     own = pf(scenario.with_(estimator_params={"bias_walk": 0.0005}), True)
     assert own["bias_walk"] == 0.0005 and own["carry_pose"] is True
+    # the scenario's own say: `levers: true` in a simulation, `levers: false` on the robot
+    asked = parse_scenario({**scenario.to_dict(), "estimator_params": {"levers": True, "bias_walk": 0.0005}})
+    assert pf(asked, False) == {**pf(scenario, True), "bias_walk": 0.0005}
+    refused = parse_scenario({**scenario.to_dict(), "estimator_params": {"levers": False}})
+    assert pf(refused, True) == in_sim
+
+
+def test_a_scenario_names_its_robot():
+    """`plant: harder` is the robot the estimator's benchmark calls so: its parameters and its
+    effects both (a sweep's `plant.*` keys then change that robot)."""
+    base = load_scenario("trial1_sinusoid").to_dict()
+    for name, plant in ROBOTS.items():
+        assert parse_scenario({**base, "plant": name}).plant == plant
+    harder = parse_scenario({**base, "plant": "harder"})
+    true, nominal = harder.params()
+    assert true.m2 == HARDER_ROBOT["m2"] != nominal.m2
+    assert harder.effects().tau_d == HARDER_ROBOT["tau_d"] > 0
 
 
 def test_a_bag_that_misses_one_estimate_still_has_the_estimates_metrics(tmp_path):
