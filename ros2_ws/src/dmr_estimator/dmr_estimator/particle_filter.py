@@ -27,7 +27,16 @@ two equal). `./dmr bench estimator` prints both:
    the paper: pose differences over one period are a far better velocity sensor than delta_k;
    the leader's kinematics do not depend on the uncertain hitch parameters); with `carry_pose`
    of both poses under N(pose_i, Q + R) (`_carry`).
-   Log-weights with their maximum subtracted, then normalised.
+   Log-weights with their maximum subtracted, then normalised; tempered (`min_ess`, `_tempered`)
+   where fewer than 5 % of the particles would keep weight. Beyond the paper, and the one
+   departure from it by default: a velocity measured more precisely than the cloud is wide (a
+   simulation without noise, a good twist sensor) gave one particle all the weight every step;
+   roughening, which scales with the cloud's spread, then adds nothing, and the filter sat 1
+   rad/s off a perfect measurement with a covariance of zero (trials 1-2, the nominal case).
+   At the paper's noise the idealised plant's runs are the same bit for bit (no step tempered);
+   on robots unlike the model, where the paper's filter is overconfident either way, individual
+   runs differ but not the whole (108 runs, 12 seeds: w 0.61x / 0.60x the measurement on
+   average, the ellipse's coverage 74 % / 73 %, with and without).
 4. Estimate: weighted mean of y and its 2x2 covariance.
 5. Resampling: systematic (default), stratified or multinomial; every step (as the paper) or
    when the effective sample size falls below `ess_threshold` * I; then roughening (jitter of
@@ -45,9 +54,10 @@ particle instead, `delay_walk`, the cloud collapsed on a few shares and walked w
 from the velocity innovations beyond their expected scatter (covariance matching), and the walk's
 matching too, so that a filter whose model is wrong widens instead of claiming a certainty it
 does not have; a faster bias walk (1 mN m per step: a motor gain spread or a disturbance torque
-is a bias the default walk cannot reach in a run), more process noise on v1, and `min_ess` at 5 %
-(a carried pose's likelihood is as sharp as Q + R: at a turn the prediction missed, every weight
-but one underflowed and the covariance collapsed, NEES 1.3e5 for a step); `whiteness_rate`, the
+is a bias the default walk cannot reach in a run), more process noise on v1 (and the default
+tempering matters more here: a carried pose's likelihood is as sharp as Q + R, and untempered, at
+a turn the prediction missed, every weight but one underflowed and the covariance collapsed, NEES
+1.3e5 for a step); `whiteness_rate`, the
 published covariance scaled by what the carried heading's innovations say of the cloud's width
 (`_covariance_scale`, `prior_variance_ratio`). Carrying the
 pose is what bounded w on trial 1: from the mocap pose every step, 0.05 rad of heading noise
@@ -103,7 +113,6 @@ MODEL_MISMATCH_LEVERS = {
     "delay_rate": 0.2,
     "bias_walk": 0.001,
     "process_v": 0.006,
-    "min_ess": 0.05,
     "whiteness_rate": 0.01,
 }
 
@@ -128,7 +137,7 @@ class PFConfig:
     max_gap: float = 1.0  # s; a longer gap between poses reinitialises the filter
     bias_init: float = 0.005  # N m, spread of each particle's wheel-torque bias at start
     bias_walk: float = 0.0003  # N m per step, random walk of the bias
-    min_ess: float = 0.0  # temper the likelihood so that the effective sample size stays >= this * I (0: off)
+    min_ess: float = 0.05  # temper the likelihood so that the effective sample size stays >= this * I (0: off, the paper)
     adapt_rate: float = 0.0  # covariance matching: weight of each step's innovation in the process noise (0: off)
     delay_walk: float = 0.0  # random walk per step of each particle's actuation-delay share of the period (0: no delay)
     delay_rate: float = 0.0  # one delay share for the robot instead, each step this far to the cloud's posterior mean (0: off)

@@ -371,6 +371,27 @@ def test_config_validation():
             PFConfig(**bad)
 
 
+@pytest.mark.parametrize("trial", ["trial1_sinusoid", "trial2_lane_change"])
+def test_a_precise_measurement_does_not_collapse_the_filter(trial):
+    """A velocity measured far more precisely than the paper's (here 100x: 3 mm/s, 3 mrad/s; the
+    pose 100x too) gave one particle all the weight every step, roughening (which scales with the
+    cloud's spread) added nothing, and the paper's filter sat up to 1-2 rad/s off a measurement it
+    could not reach, claiming a covariance near zero. The default tempering (min_ess) keeps the
+    cloud: the estimate at least as good as the measurement, the ellipse honest."""
+    scenario = load_scenario(trial)
+    n = scenario.noise
+    precise = scenario.with_(
+        noise=type(n)(position=n.position / 100, heading=n.heading / 100, velocity=n.velocity / 100, yaw_rate=n.yaw_rate / 100),
+        duration=40.0,
+    )
+    m = simulate(precise).metrics
+    assert m["estimation_rmse"]["w"] <= 1.5 * m["measurement_rmse"]["w"], m["estimation_rmse"]
+    assert m["estimation_rmse"]["v"] <= 1.5 * m["measurement_rmse"]["v"], m["estimation_rmse"]
+    assert m["estimate_consistency"]["coverage_95"] >= 0.85, m["estimate_consistency"]
+    untempered = simulate(precise.with_(estimator_params={"min_ess": 0.0})).metrics
+    assert untempered["estimation_rmse"]["w"] > 10 * m["estimation_rmse"]["w"], untempered["estimation_rmse"]
+
+
 # The levers for a robot unlike its model (off by default, MODEL_MISMATCH_LEVERS turns them on;
 # `./dmr bench estimator --accuracy` prints what they do on the shipped trials).
 def _filtered(trial, plant, seed=None, **params):
@@ -416,7 +437,15 @@ def test_with_the_levers_the_covariance_is_honest_where_the_model_is_right_and_w
 
 
 # the levers of sessions 6-15: the leader's pose in the likelihood, every step from the mocap pose again
-POSE_LIKELIHOOD_LEVERS = {"pose_likelihood": True, "pose_model_error": 0.006, "adapt_rate": 0.05, "delay_walk": 0.02, "bias_walk": 0.001}
+# the earlier levers as they were measured: untempered (min_ess was 0 by default then)
+POSE_LIKELIHOOD_LEVERS = {
+    "pose_likelihood": True,
+    "pose_model_error": 0.006,
+    "adapt_rate": 0.05,
+    "delay_walk": 0.02,
+    "bias_walk": 0.001,
+    "min_ess": 0.0,
+}
 
 
 @pytest.mark.parametrize("plant", ["idealised", "realistic"])
