@@ -259,6 +259,16 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
 
 def load_scenario(name_or_path: str) -> Scenario:
     """A shipped scenario by name (dmr_bringup/scenarios/NAME.yaml) or a YAML file."""
+    data, path = scenario_data(name_or_path)
+    try:
+        return parse_scenario(data, name=path.stem)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+def scenario_data(name_or_path: str) -> tuple[object, Path]:
+    """The mapping a scenario file holds, as written (its case's defaults not filled in), and the
+    file's path."""
     path = Path(name_or_path)
     if not path.suffix and not path.exists():
         path = SCENARIO_DIR / f"{name_or_path}.yaml"
@@ -273,10 +283,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise ValueError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}") from exc
-    try:
-        return parse_scenario(data, name=path.stem)
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from exc
+    return data, path
 
 
 @dataclass(frozen=True)

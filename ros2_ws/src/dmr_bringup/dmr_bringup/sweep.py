@@ -12,9 +12,11 @@ grid:                              # every combination of the listed values, or
 metric: e_rms_steady.xy            # what summary and figures show (default; any metric key)
 ```
 
-Keys are dotted scenario keys (`plant.m1`, `noise.velocity`, `controller_params.gamma`, ...);
-each run's scenario is validated before anything runs, so a bad key or value stops the sweep
-naming it. Each run is a pure function of its configuration (the scenario carries its seed):
+Keys are dotted scenario keys (`plant.m1`, `noise.velocity`, `controller_params.gamma`, ...)
+or whole ones, with names and true / false as values (`case: [nominal, measurement_noise]`,
+`plant: [realistic, harder]`, `estimator_params.levers: [false, true]`). Each point starts from
+the scenario file as written, so a swept `case` brings its own defaults (its noise); each run's
+scenario is validated before anything runs, so a bad key or value stops the sweep naming it. Each run is a pure function of its configuration (the scenario carries its seed):
 the same rows whatever the number of workers, and a run lost with its worker is redone.
 
 In OUT: `runs.jsonl` (a row per finished run, appended as runs finish: what --resume reads),
@@ -42,7 +44,7 @@ import yaml
 from dmr_controller import CONTROLLERS
 
 from .progress import Progress
-from .scenario import load_scenario, parse_scenario
+from .scenario import load_scenario, parse_scenario, scenario_data
 
 SPEC_KEYS = {"scenario", "controllers", "seeds", "duration", "grid", "sample", "metric"}
 DEFAULT_METRIC = "e_rms_steady.xy"
@@ -126,13 +128,17 @@ def plan(spec: dict, base_dir: Path = Path(".")) -> Sweep:
         raise ValueError("'scenario' is required (a shipped name or a YAML file)")
     name = str(spec["scenario"])
     path = base_dir / name
-    base = load_scenario(str(path) if path.suffix and path.exists() else name).to_dict()
+    where = str(path) if path.suffix and path.exists() else name
+    parsed = load_scenario(where)  # the scenario's own errors first, naming its file
+    # each point starts from the file as written, so that a swept `case` brings its own defaults
+    # (its pose noise); a named robot as its mapping, which `plant.*` keys then change
+    base = {**scenario_data(where)[0], "name": parsed.name, "plant": parsed.plant}
     if "duration" in spec:
         base["duration"] = spec["duration"]
-    controllers = spec.get("controllers", [base["controller"]])
+    controllers = spec.get("controllers", [parsed.controller])
     if not isinstance(controllers, list) or not controllers or set(controllers) - set(CONTROLLERS):
         raise ValueError(f"'controllers' must be a list of {', '.join(CONTROLLERS)}, got {controllers!r}")
-    seeds = spec.get("seeds", [base["seed"]])
+    seeds = spec.get("seeds", [parsed.seed])
     if isinstance(seeds, int) and not isinstance(seeds, bool):
         seeds = list(range(1, seeds + 1))
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
@@ -147,7 +153,7 @@ def plan(spec: dict, base_dir: Path = Path(".")) -> Sweep:
                     _set(data, key, value)
                 data.update(controller=controller, seed=seed)
                 try:
-                    scenario = parse_scenario(data, name=base["name"]).to_dict()
+                    scenario = parse_scenario(data, name=parsed.name).to_dict()
                     if scenario["duration"] <= scenario["transient"]:
                         raise ValueError(
                             f"duration {scenario['duration']:g} s is not longer than the scenario's transient "
@@ -260,6 +266,13 @@ def _cells(sweep: Sweep, rows: list[dict]) -> dict:
     return cells
 
 
+def _label(value) -> str:
+    """A swept value as the spec wrote it: a number, true / false, a name (case, plant)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
 def _controllers(rows):
     return list(dict.fromkeys(r["controller"] for r in rows))
 
@@ -283,8 +296,8 @@ def _figures(sweep: Sweep, rows: list[dict], out: Path) -> list[str]:
         for title, values, label in panels:
             fig, ax = plt.subplots(figsize=(5.5, 4.2))
             im = ax.imshow(values, origin="lower", aspect="auto", cmap="viridis")
-            ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
-            ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+            ax.set_xticks(range(len(xs)), [_label(x) for x in xs])
+            ax.set_yticks(range(len(ys)), [_label(y) for y in ys])
             ax.set_xlabel(kx)
             ax.set_ylabel(ky)
             ax.set_title(title)
@@ -299,12 +312,17 @@ def _figures(sweep: Sweep, rows: list[dict], out: Path) -> list[str]:
     elif len(sweep.keys) == 1:
         (key,) = sweep.keys
         fig, ax = plt.subplots(figsize=(6, 4))
+        xs = list(dict.fromkeys(v[0] for v, _ in cells))  # in the spec's order
+        numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xs)
+        xs = sorted(xs) if numeric else xs
+        at = xs if numeric else list(range(len(xs)))  # names and true / false: one place each, labelled
         for c in controllers:
-            xs = sorted({v[0] for v, cc in cells if cc == c})
-            values = [np.array(cells[((x,), c)], dtype=float) for x in xs]
+            values = [np.array(cells.get(((x,), c), [math.nan]), dtype=float) for x in xs]
             mean = [np.nanmean(v) for v in values]
-            ax.plot(xs, mean, marker="o", label=c)
-            ax.fill_between(xs, [np.nanmin(v) for v in values], [np.nanmax(v) for v in values], alpha=0.2)
+            ax.plot(at, mean, marker="o", label=c)
+            ax.fill_between(at, [np.nanmin(v) for v in values], [np.nanmax(v) for v in values], alpha=0.2)
+        if not numeric:
+            ax.set_xticks(at, [_label(x) for x in xs])
         ax.set_xlabel(key)
         ax.set_ylabel(f"{sweep.metric} (band: min-max over seeds)")
         ax.legend()
@@ -328,7 +346,7 @@ def _summary(sweep: Sweep, rows: list[dict], out: Path, figures: list[str]):
     ]
     for values in dict.fromkeys(v for v, _ in cells):
         means = [np.nanmean(cells[(values, c)]) if (values, c) in cells else math.nan for c in controllers]
-        lines.append("| " + " | ".join([*(f"{v:g}" for v in values), *(f"{m:.4g}" for m in means)]) + " |")
+        lines.append("| " + " | ".join([*(_label(v) for v in values), *(f"{m:.4g}" for m in means)]) + " |")
     lines += ["", *(f"![{n}]({n})" for n in figures)]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
 

@@ -80,6 +80,39 @@ def test_a_cell_is_simulate_of_the_same_scenario(serial_rows):
     )
 
 
+def test_a_swept_case_brings_its_own_defaults():
+    """Each point starts from the scenario as written: a swept `case` has that case's pose and
+    velocity noise (the points had all kept the base scenario's, so the nominal and the
+    measurement-noise cases ran the same run)."""
+    runs = plan({"scenario": "trial1_sinusoid", "grid": {"case": ["nominal", "measurement_noise"]}, "duration": 12.0}).runs
+    noise = {r.values["case"]: r.scenario["noise"] for r in runs}
+    assert noise["nominal"] == {"position": 0.0, "heading": 0.0, "velocity": 0.0, "yaw_rate": 0.0}
+    assert noise["measurement_noise"]["position"] == 0.004 and noise["measurement_noise"]["yaw_rate"] == 0.3
+    assert len({r.id for r in runs}) == 2
+
+
+def test_names_and_switches_can_be_swept(tmp_path):
+    """A grid over a named robot and a true / false key: the runs are those robots, and the
+    summary and the figures label them as the spec wrote them (a name or a boolean had stopped
+    the sweep at its summary, after every run)."""
+    spec = {
+        "scenario": "trial2_lane_change",
+        "duration": 11.0,
+        "grid": {"plant": ["idealised", "harder"], "estimator_params.levers": [False, True]},
+    }
+    rows = execute(plan(spec), tmp_path, client=None, progress=False)
+    assert [(r["plant"], r["estimator_params.levers"], r["status"]) for r in rows] == [
+        ("idealised", False, "ok"), ("idealised", True, "ok"), ("harder", False, "ok"), ("harder", True, "ok")
+    ]  # fmt: skip
+    assert rows[0]["e_rms_steady.xy"] != rows[2]["e_rms_steady.xy"]  # the harder robot is another robot
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| idealised | false |" in summary and "| harder | true |" in summary, summary
+    assert (tmp_path / "heatmap_robust.png").stat().st_size > 0
+    one = execute(plan({**spec, "grid": {"case": ["nominal", "measurement_noise"]}}), tmp_path / "1d", client=None, progress=False)
+    assert [r["case"] for r in one] == ["nominal", "measurement_noise"] and one[0]["e_rms_steady.xy"] != one[1]["e_rms_steady.xy"]
+    assert "| nominal |" in (tmp_path / "1d" / "summary.md").read_text() and (tmp_path / "1d" / "lines.png").exists()
+
+
 def test_local_cluster_gives_the_serial_rows(serial_rows, tmp_path):
     with dask_client(workers=2) as client:
         rows = execute(plan(SPEC), tmp_path, client, progress=False)
