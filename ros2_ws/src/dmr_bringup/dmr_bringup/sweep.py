@@ -16,8 +16,9 @@ Keys are dotted scenario keys (`plant.m1`, `noise.velocity`, `controller_params.
 or whole ones, with names and true / false as values (`case: [nominal, measurement_noise]`,
 `plant: [realistic, harder]`, `estimator_params.levers: [false, true]`). Each point starts from
 the scenario file as written, so a swept `case` brings its own defaults (its noise); each run's
-scenario is validated before anything runs, so a bad key or value stops the sweep naming it. Each run is a pure function of its configuration (the scenario carries its seed):
-the same rows whatever the number of workers, and a run lost with its worker is redone.
+scenario is validated before anything runs, so a bad key or value stops the sweep naming it.
+Each run is a pure function of its configuration (the scenario carries its seed): the same rows
+whatever the number of workers, and a run lost with its worker is redone.
 
 In OUT: `runs.jsonl` (a row per finished run, appended as runs finish: what --resume reads),
 `results.csv` and `results.json` (every row, in sweep order), `summary.md`, and figures: for a
