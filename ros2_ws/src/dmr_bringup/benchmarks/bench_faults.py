@@ -25,6 +25,7 @@ import yaml
 from dmr_common.topics import DIAGNOSTICS
 
 from dmr_bringup.analysis import load, series
+from dmr_bringup.closed_loop import json_ready
 from dmr_bringup.cluster import as_completed_results, dask_client
 from dmr_bringup.fault_metrics import fault_metrics, library_case
 from dmr_bringup.scenario import load_scenario
@@ -206,7 +207,7 @@ def main(argv=None):
     (out / "faults.md").write_text(
         f"# ./dmr bench faults\n\ntrial1_sinusoid, {args.duration:g} s, faults at {AT:g} s; worst seed per column.\n\n{md}\n"
     )
-    (out / "faults.json").write_text(json.dumps(rows, indent=1))
+    (out / "faults.json").write_text(json.dumps(json_ready(rows), indent=1, allow_nan=False))
     figure(traces, out / "faults.png")
     print(md)
     print(f"written: {out / 'faults.md'}, {out / 'faults.json'}, {out / 'faults.png'} ({time.monotonic() - started:.0f} s)")

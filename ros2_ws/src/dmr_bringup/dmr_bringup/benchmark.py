@@ -26,7 +26,7 @@ import numpy as np
 
 from dmr_dynamics.model import CASES
 
-from .closed_loop import simulate
+from .closed_loop import json_ready, simulate
 from .cluster import as_completed_results, dask_client
 from .progress import Progress
 from .scenario import CASE_POSE_NOISE, PAPER_TRIALS, PAPER_VELOCITY_NOISE, MocapNoise, load_scenario
@@ -283,7 +283,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     text = markdown(table, elapsed, args.seeds)
     (out / "tables.md").write_text(text)
-    (out / "tables.json").write_text(json.dumps({"elapsed_s": elapsed, "seeds": args.seeds, "table": table}, indent=1))
+    document = {"elapsed_s": elapsed, "seeds": args.seeds, "table": table}
+    (out / "tables.json").write_text(json.dumps(json_ready(document), indent=1, allow_nan=False))
     if args.graph is not None:
         cells = args.graph or ["trial1_sinusoid:measurement_noise:robust"]
         lines = ["", "## Graph against library (--fast, seed 1; e_rms cm, cm, rad)", ""]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -21,6 +22,7 @@ import numpy as np  # noqa: E402
 
 from .analysis import bag_metrics, load, series  # noqa: E402
 from .bag import check_bag
+from .closed_loop import json_ready
 
 
 def _save(fig, path):
@@ -96,8 +98,9 @@ def report(bag, out, transient=10.0) -> dict:
     rec = series(bag, msgs)
     metrics = bag_metrics(bag, transient, rec=rec, msgs=msgs)
     names = figures(rec, out)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    (out / "metrics.json").write_text(json.dumps(json_ready(metrics), indent=2, allow_nan=False))
     e, es = metrics["e_rms"], metrics["e_rms_steady"]
+    steady = all(math.isfinite(v) for v in es.values())  # else the bag is no longer than the transient
     lines = [
         f"# Report: {Path(bag).name}",
         "",
@@ -106,19 +109,26 @@ def report(bag, out, transient=10.0) -> dict:
         "| metric | x | y | theta |",
         "| --- | --- | --- | --- |",
         f"| e_rms | {e['x'] * 100:.2f} cm | {e['y'] * 100:.2f} cm | {e['theta']:.3f} rad |",
-        f"| e_rms after the transient | {es['x'] * 100:.2f} cm | {es['y'] * 100:.2f} cm | {es['theta']:.3f} rad |",
-        f"| e_ss | {metrics['e_ss']['x']:.2f} % | {metrics['e_ss']['y']:.2f} % | {metrics['e_ss']['theta']:.2f} % |",
+    ]
+    if steady:
+        lines += [
+            f"| e_rms after the transient | {es['x'] * 100:.2f} cm | {es['y'] * 100:.2f} cm | {es['theta']:.3f} rad |",
+            f"| e_ss | {metrics['e_ss']['x']:.2f} % | {metrics['e_ss']['y']:.2f} % | {metrics['e_ss']['theta']:.2f} % |",
+        ]
+    else:
+        lines += ["", f"No steady-state figures: the bag is not longer than the transient ({transient:g} s)."]
+    lines += [
         "",
         f"Control effort: std of u_R {metrics['voltage_std']['right']:.2f} V, u_L {metrics['voltage_std']['left']:.2f} V; "
         f"saturated {100 * metrics['saturation_fraction']:.1f} % of periods.",
     ]
-    if "estimation_rmse" in metrics:
+    if "estimation_rmse" in metrics and steady:
         est, mea = metrics["estimation_rmse"], metrics["measurement_rmse"]
         lines.append(
             f"Velocity RMSE: estimate v {est['v']:.4f} m/s, w {est['w']:.4f} rad/s; "
             f"measurement v {mea['v']:.4f} m/s, w {mea['w']:.4f} rad/s."
         )
-    if "estimate_consistency" in metrics:
+    if "estimate_consistency" in metrics and steady:
         c = metrics["estimate_consistency"]
         lines.append(
             f"The estimate's 95 % ellipse holds the truth {100 * c['coverage_95']:.1f} % of the time; NEES {c['nees']:.2f} (2 when honest)."

@@ -172,11 +172,11 @@ def plan(spec: dict, base_dir: Path = Path(".")) -> Sweep:
 
 def run_one(scenario: dict) -> dict:
     """One library run: `./dmr simulate --json`'s metrics, or the failure. Pure in its input."""
-    from .closed_loop import simulate
+    from .closed_loop import json_ready, simulate
 
     start = time.perf_counter()
     try:
-        data = simulate(parse_scenario(scenario, scenario["name"])).to_json()
+        data = json_ready(simulate(parse_scenario(scenario, scenario["name"])).to_json())  # no value: null, and no column
         status, error = "ok", ""
     except ValueError as exc:  # jack-knife, a diverging candidate: a row, not the end of the sweep
         data, status, error = {}, "failed", f"{type(exc).__name__}: {exc}"
@@ -184,13 +184,14 @@ def run_one(scenario: dict) -> dict:
 
 
 def _flatten(metrics: dict) -> dict:
+    """The metrics as columns; one without a value (null) is left out, and reads as NaN."""
     out = {}
     for key, value in metrics.items():
         if isinstance(value, dict):
-            out.update({f"{key}.{k}": v for k, v in value.items()})
+            out.update({f"{key}.{k}": v for k, v in value.items() if v is not None})
         elif isinstance(value, (int, float)) and not isinstance(value, bool):
             out[key] = value
-    if "e_rms_steady.x" in out:
+    if "e_rms_steady.x" in out and "e_rms_steady.y" in out:
         out["e_rms_steady.xy"] = out["e_rms_steady.x"] + out["e_rms_steady.y"]
     return out
 
@@ -236,7 +237,7 @@ def execute(sweep: Sweep, out: Path, client=None, resume: bool = False, progress
         for n, (i, outcome) in enumerate(results, 1):
             row = _row(todo[i], outcome)
             done[row["run_id"]] = row
-            f.write(json.dumps(row) + "\n")
+            f.write(json.dumps(row, allow_nan=False) + "\n")
             f.flush()
             if bar:
                 bar.update(n)
@@ -253,7 +254,7 @@ def write_results(sweep: Sweep, rows: list[dict], out: Path):
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         writer.writerows(rows)
-    (out / "results.json").write_text(json.dumps(rows, indent=1))
+    (out / "results.json").write_text(json.dumps(rows, indent=1, allow_nan=False))
     figures = _figures(sweep, rows, out)
     _summary(sweep, rows, out, figures)
 

@@ -228,12 +228,25 @@ def test_simulate_bag_decodes_in_foxglove(tmp_path, foxglove_decode):
     assert {"/dmr/velocity_estimate", "/dmr/ground_truth/leader", "/dmr/reference"} <= set(topics)
 
 
-def test_simulate_shorter_than_the_transient_prints_no_nan(capsys):
-    from dmr_bringup.cli import main
+def _strict_json(path):
+    """The file as a JSON reader other than Python's takes it: NaN and Infinity are not JSON."""
+    return json.loads(path.read_text(), parse_constant=lambda word: pytest.fail(f"{path.name}: {word} is not JSON"))
 
-    assert main(["simulate", "trial1_sinusoid", "--duration", "5"]) == 0
+
+def test_simulate_shorter_than_the_transient_prints_no_nan(capsys, tmp_path):
+    from dmr_bringup.analysis import write_bag
+    from dmr_bringup.cli import main
+    from dmr_bringup.report import report
+
+    assert main(["simulate", "trial1_sinusoid", "--duration", "5", "--json", str(tmp_path / "short.json")]) == 0
     out = capsys.readouterr().out
     assert "no steady-state figures" in out and "nan" not in out.lower() and "e_rms steady" not in out
+    assert _strict_json(tmp_path / "short.json")["e_rms_steady"] == {"x": None, "y": None, "theta": None}
+    # the same run's bag, reported: the same wording, and metrics.json is JSON
+    report(write_bag(run("trial1_sinusoid", duration=5.0), tmp_path / "short.mcap"), tmp_path / "report", transient=10.0)
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "No steady-state figures" in text and "nan" not in text.lower() and "after the transient |" not in text, text
+    assert _strict_json(tmp_path / "report" / "metrics.json")["e_rms"]["x"] > 0
     assert main(["simulate", "trial1_sinusoid", "--duration", "12"]) == 0
     out = capsys.readouterr().out
     assert "e_rms steady" in out and "95 % ellipse" in out and "nan" not in out.lower()
