@@ -218,7 +218,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         if not isinstance(value or {}, dict):
             raise ValueError(f"scenario key '{key}' must be a mapping")
     faults = data.get("faults") or []
-    if not isinstance(faults, list):
+    if not isinstance(faults, (list, tuple)):  # a list in YAML, a tuple in Scenario.to_dict()
         raise ValueError("scenario key 'faults' must be a list of mappings, each with a 'type'")
     checked = []
     for i, spec in enumerate(faults):

@@ -316,6 +316,14 @@ def test_hardware_runs_the_filter_with_the_model_mismatch_levers():
     assert pf(refused, True) == in_sim
 
 
+def test_a_scenario_reads_back_its_own_mapping():
+    """Scenario.to_dict() is what parse_scenario reads (a worker's input, a sweep's base): with
+    faults too, which it gives as a tuple (refused as not a list)."""
+    data = {**load_scenario("trial1_sinusoid").to_dict(), "faults": [{"type": "stall", "at": 20.0, "duration": 1.0}]}
+    scenario = parse_scenario(data)
+    assert isinstance(scenario.to_dict()["faults"], tuple) and parse_scenario(scenario.to_dict()) == scenario
+
+
 def test_a_scenario_names_its_robot():
     """`plant: harder` is the robot the estimator's benchmark calls so: its parameters and its
     effects both (a sweep's `plant.*` keys then change that robot)."""
