@@ -74,6 +74,16 @@ def test_hardware_mode_refuses_to_start_without_poses(tmp_path, spawn, wait_for)
     assert "no pose on /vrpn_mocap/leader/pose, /mocap/trailer" in result.stderr
 
 
-def test_hardware_mode_needs_a_port():
+def test_hardware_mode_needs_a_port(tmp_path):
     result = subprocess.run([sys.executable, "-m", "dmr_bringup.cli", "launch", "hardware"], capture_output=True, text=True)
     assert result.returncode == 2 and "--port" in result.stderr
+    # a port that is not there stops it at once, naming it (it had started the graph and waited 15 s for poses)
+    missing = str(tmp_path / "ttyUSB9")
+    result = subprocess.run(
+        [sys.executable, "-m", "dmr_bringup.cli", "launch", "hardware", "--port", missing, "--yes"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2 and f"--port {missing}: no such device (serial ports on this machine: " in result.stderr, result.stderr
+    assert "[recorder]" not in result.stdout + result.stderr  # no node was started

@@ -485,6 +485,13 @@ def main(argv=None) -> int:
             raise ValueError("--robot firmware runs the AVR in wall-clock time: a real-time simulation only (not --fast)")
         if args.mode == "hardware" and not args.port:
             raise ValueError("--port DEV is required (the XBee adapter, e.g. /dev/ttyUSB0)")
+        if args.mode == "hardware" and not Path(args.port).exists():
+            # at start a missing device is a wrong name, not an adapter to wait for (the bridge
+            # waits, with backoff, for one unplugged during a run)
+            from serial.tools.list_ports import comports
+
+            here = ", ".join(sorted(p.device for p in comports())) or "none found"
+            raise ValueError(f"--port {args.port}: no such device (serial ports on this machine: {here})")
         scenario = load_scenario(args.scenario or args.scenario_or_bag or DEFAULT_SCENARIO)
         changes = {"controller": args.controller, "seed": args.seed, "duration": args.duration}
         scenario = scenario.with_(**{k: v for k, v in changes.items() if v is not None})
