@@ -313,6 +313,11 @@ class RunSetup:
 
 
 def run_setup(scenario: Scenario) -> RunSetup:
+    if round(scenario.duration * scenario.rate_hz) < 1:  # the library loop's count of periods
+        raise ValueError(
+            f"scenario key 'duration' ({scenario.duration:g} s) is shorter than one control period "
+            f"({1 / scenario.rate_hz:g} s at rate_hz {scenario.rate_hz:g})"
+        )
     true, nominal = scenario.params()
     trajectory = make_trajectory(scenario.trajectory, scenario.duration, nominal.h1, nominal.h2)
     trajectory.check_plan()

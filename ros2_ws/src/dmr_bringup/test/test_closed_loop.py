@@ -252,6 +252,20 @@ def test_simulate_shorter_than_the_transient_prints_no_nan(capsys, tmp_path):
     assert "e_rms steady" in out and "95 % ellipse" in out and "nan" not in out.lower()
 
 
+def test_a_run_shorter_than_one_period_is_refused_by_name():
+    """Under one control period the library loop had no period to run, and failed on an empty
+    array ('zero-size array to reduction operation'); now both the loop and the graph's
+    parameters (the one RunSetup) refuse it naming the key."""
+    from dmr_bringup.run_config import node_parameters
+
+    short = load_scenario("trial1_sinusoid").with_(duration=0.04)
+    with pytest.raises(ValueError, match=r"'duration' \(0.04 s\) is shorter than one control period \(0.1 s"):
+        simulate(short)
+    with pytest.raises(ValueError, match="shorter than one control period"):
+        node_parameters(short, True, "/dev/null", None, None, None, None)
+    assert len(simulate(short.with_(duration=0.1)).series["t"]) == 1
+
+
 def test_after_a_long_stop_the_robots_catch_up_without_saturating():
     """Leader occluded 5 s: 0 V, the reference runs 0.7 m ahead; resumed, the law is shown the
     reference at most catch_up from the leader (base.ResumeRamp). On the whole error it saturated
