@@ -313,6 +313,8 @@ class RunSetup:
 
 
 def run_setup(scenario: Scenario) -> RunSetup:
+    if scenario.seed < 0:  # numpy's generators take none
+        raise ValueError(f"scenario key 'seed' must be >= 0, got {scenario.seed}")
     if round(scenario.duration * scenario.rate_hz) < 1:  # the library loop's count of periods
         raise ValueError(
             f"scenario key 'duration' ({scenario.duration:g} s) is shorter than one control period "

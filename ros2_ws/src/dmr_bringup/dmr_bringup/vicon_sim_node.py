@@ -38,7 +38,7 @@ class ViconSim(DMRNode):
         Param("velocity_noise", PAPER_VELOCITY_NOISE[0], "std of the measured v1, m/s (delta_k)", non_negative, ">= 0"),
         Param("yaw_rate_noise", PAPER_VELOCITY_NOISE[1], "std of the measured w1, rad/s (delta_k)", non_negative, ">= 0"),
         Param("publish_twist", True, "publish /vrpn_mocap/leader/twist (without it the estimator differentiates poses)"),
-        Param("seed", 0, "random seed of the noise"),
+        Param("seed", 0, "random seed of the noise", non_negative, ">= 0"),
         Param("lockstep", False, "simulated time in lockstep: an unseen body is published as a NaN pose, not left out"),
         Param("faults", "[]", f"JSON list of mocap faults ({', '.join(MOCAP_FAULTS)}), times from /dmr/start"),
     ]

@@ -73,3 +73,11 @@ def test_scenario_commands_on_bad_files(files, capsys, command, kind, says):
         path.write_bytes(files[kind].read_bytes())
     err = one_clear_line(capsys, SCENARIO_COMMANDS[command](str(path)), path)
     assert says in err
+
+
+@pytest.mark.parametrize("argv", [["simulate", "trial1_sinusoid"], ["launch", "sim", "trial1_sinusoid", "--fast", "--no-record"]])
+def test_a_negative_seed_is_refused_by_name(capsys, argv):
+    """Before any node starts (the graph's nodes had died with numpy's traceback)."""
+    assert main([*argv, "--seed", "-1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("scenario key 'seed' must be >= 0, got -1") and len(err.splitlines()) == 1, err

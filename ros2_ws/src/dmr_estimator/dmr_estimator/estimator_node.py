@@ -26,7 +26,7 @@ import math
 
 from dmr_common import cdr
 from dmr_common.conversions import pose_msg, pose_tuple, stamp_seconds, twist_covariance
-from dmr_common.node import OK, WARN, DMRNode, Param, positive, status
+from dmr_common.node import OK, WARN, DMRNode, Param, non_negative, positive, status
 from dmr_common.rate import RateSchedule
 from dmr_common.stamp_sync import StampSync
 from dmr_common.topics import (
@@ -57,7 +57,7 @@ class EstimatorNode(DMRNode):
         Param("use_twist", True, "use /vrpn_mocap/leader/twist as the measured velocity (else differentiate poses)"),
         Param("sync_stamps", False, "wait for inputs of matching stamps (lockstep simulation)"),
         Param("stale_timeout", 0.15, "s: a follower pose or twist this far from the leader's stamp is unseen", positive, "> 0"),
-        Param("seed", 0, "random seed of the filter"),
+        Param("seed", 0, "random seed of the filter", non_negative, ">= 0"),
         Param("leader_pose_topic", LEADER_POSE.name, "leader pose topic"),
         Param("follower_pose_topic", FOLLOWER_POSE.name, "follower pose topic"),
         Param("twist_topic", LEADER_TWIST.name, "measured leader twist topic"),

@@ -23,3 +23,12 @@ def test_the_node_loads_every_kernel_of_the_filter_before_its_first_step():
     result = subprocess.run([sys.executable, "-c", CHECK], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.strip().splitlines()[-1] == "[] 0", result.stdout
+
+
+def test_a_negative_seed_stops_the_node_naming_it():
+    """numpy's generators take no negative seed: the node refuses it at start-up, by name and
+    without a traceback (it had raised numpy's 'expected non-negative integer' from the filter)."""
+    cmd = [sys.executable, "-m", "dmr_estimator.estimator_node", "--ros-args", "-p", "seed:=-1"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr[-3000:]
+    assert "'seed'" in result.stderr and ">= 0" in result.stderr and "Traceback" not in result.stderr, result.stderr
