@@ -150,13 +150,15 @@ class Scenario:
         return Scenario(**data)
 
 
-def _number(key, value, positive=False, integer=False):
+def _number(key, value, positive=False, integer=False, non_negative=False):
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ValueError(f"scenario key '{key}' must be a finite number, got {value!r}")
     if integer and int(value) != value:
         raise ValueError(f"scenario key '{key}' must be an integer, got {value!r}")
     if positive and value <= 0:
         raise ValueError(f"scenario key '{key}' must be > 0, got {value!r}")
+    if non_negative and value < 0:
+        raise ValueError(f"scenario key '{key}' must be >= 0, got {value!r}")
     return int(value) if integer else float(value)
 
 
@@ -237,7 +239,7 @@ def parse_scenario(data: dict, name: str = "scenario") -> Scenario:
         duration=_number("duration", data.get("duration", 60.0), positive=True),
         seed=_number("seed", data.get("seed", 0), integer=True),
         rate_hz=_number("rate_hz", data.get("rate_hz", 10.0), positive=True),
-        transient=_number("transient", data.get("transient", 10.0)),
+        transient=_number("transient", data.get("transient", 10.0), non_negative=True),
         noise=noise,
         initial_offset=_sub(Offset, "initial_offset", data.get("initial_offset")),
         plant=dict(plant),

@@ -163,6 +163,7 @@ def test_metrics_and_measurement_rmse():
         ({"estimator": "kalman"}, "estimator"),
         ({"plant": {"m1": -1}}, "m1"),
         ({"plant": "mars"}, "'plant' must be a mapping or one of idealised, realistic, harder"),
+        ({"transient": -5}, "'transient' must be >= 0"),
         ({"estimator_params": {"levers": "yes"}}, "estimator_params.levers' must be true or false"),
         ({"estimator_params": {"levers": True, "bias_wlak": 1}}, "bias_wlak"),
     ],
