@@ -795,12 +795,13 @@ class ParticleFilter:
                 v, w = propagated[:, 4] / np.where(good, c, 1.0), propagated[:, 5]
                 logw = self._log_likelihood(propagated[:, :4], new_pose, v, w, measured, use_pose, use_follower, sp, sh, sf)
                 loglik = np.where(good, logw, -np.inf)
-        if cfg.min_ess > 0:
-            loglik = self._tempered(loglik, np.log(np.maximum(self.weights, 1e-300)))
         posterior = _kernels().posterior if cfg.compiled else self._posterior_numpy
         # each particle goes on at its own hitch angle when it carries its pose, else at the new pose's
         c_new = np.where(good, c, 1.0) if cfg.carry_pose else np.full(n, math.cos(new_pose[2] - new_pose[3]))
         weights, total, z, mean, cov, ess = posterior(loglik, self.weights, propagated, c, good, c_new)
+        if ess < cfg.min_ess * n:  # the weights collapsed: tempered, and weighted again (the ESS is the posterior's)
+            loglik = self._tempered(loglik, np.log(np.maximum(self.weights, 1e-300)))
+            weights, total, z, mean, cov, ess = posterior(loglik, self.weights, propagated, c, good, c_new)
         for i in (0, 1):
             if used[i]:
                 self._seen_at[i] = t
