@@ -41,6 +41,10 @@ def _simulate(args) -> int:
     from .scenario import load_scenario
 
     try:
+        for option, path in (("--json", args.json), ("--bag", args.bag)):
+            # before the run: a folder that is not there would fail after it, with the run lost
+            if path and not Path(path).resolve().parent.is_dir():
+                raise ValueError(f"{option} {path}: no folder {Path(path).resolve().parent} to write it in")
         scenario = load_scenario(args.scenario)
         changes = {
             k: v

@@ -81,3 +81,15 @@ def test_a_negative_seed_is_refused_by_name(capsys, argv):
     assert main([*argv, "--seed", "-1"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.endswith("scenario key 'seed' must be >= 0, got -1") and len(err.splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("option", ["--json", "--bag"])
+def test_simulate_refuses_an_output_it_cannot_write_before_the_run(capsys, tmp_path, option):
+    """An output in a folder that is not there: one clear line and no run (it had run, then
+    failed on the write with a traceback, the run lost)."""
+    path = tmp_path / "no such folder" / "out"
+    assert main(["simulate", "trial1_sinusoid", option, str(path)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert err == f"dmr simulate: {option} {path}: no folder {path.parent} to write it in", err
+    assert captured.out == ""  # nothing ran
