@@ -151,6 +151,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", help="folder for the report (default: BAG without .mcap, + _report)")
     parser.add_argument("--transient", type=float, default=10.0)
     args = parser.parse_args(argv)
+    if not args.transient >= 0:  # as a scenario's `transient`
+        print(f"dmr report: --transient must be >= 0 s, got {args.transient:g}", file=sys.stderr)
+        return 2
     out = args.out or str(Path(args.bag).with_suffix("")) + "_report"
     try:
         result = report(args.bag, out, args.transient)

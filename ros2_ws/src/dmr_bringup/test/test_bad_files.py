@@ -93,3 +93,8 @@ def test_simulate_refuses_an_output_it_cannot_write_before_the_run(capsys, tmp_p
     err = captured.err.strip()
     assert err == f"dmr simulate: {option} {path}: no folder {path.parent} to write it in", err
     assert captured.out == ""  # nothing ran
+
+
+def test_report_refuses_a_negative_transient(files, capsys):
+    assert main(["report", str(files["a bag"]), "--transient", "-3"]) == 2
+    assert capsys.readouterr().err.strip() == "dmr report: --transient must be >= 0 s, got -3"
