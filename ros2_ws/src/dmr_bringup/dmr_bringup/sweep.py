@@ -372,6 +372,11 @@ def main(argv=None) -> int:
         print(f"dmr sweep: {spec_path}: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out or Path("sweeps/out") / spec_path.stem)
+    try:  # before the cluster and the runs: a folder that cannot be made would fail after them
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"dmr sweep: --out {out}: cannot make the folder ({exc.strerror})", file=sys.stderr)
+        return 2
     from .cluster import dask_client
 
     try:

@@ -98,3 +98,15 @@ def test_simulate_refuses_an_output_it_cannot_write_before_the_run(capsys, tmp_p
 def test_report_refuses_a_negative_transient(files, capsys):
     assert main(["report", str(files["a bag"]), "--transient", "-3"]) == 2
     assert capsys.readouterr().err.strip() == "dmr report: --transient must be >= 0 s, got -3"
+
+
+def test_sweep_refuses_an_out_that_is_a_file(tmp_path, capsys):
+    """--out naming a file: one clear line before any cluster starts (a traceback after the plan)."""
+    from dmr_bringup.sweep import main as sweep
+
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("scenario: trial1_sinusoid\nduration: 12\ngrid: {plant.m1: [0.5]}\n")
+    taken = tmp_path / "a file"
+    taken.write_text("")
+    assert sweep([str(spec), "--out", str(taken)]) == 2
+    assert capsys.readouterr().err.strip() == f"dmr sweep: --out {taken}: cannot make the folder (File exists)"
