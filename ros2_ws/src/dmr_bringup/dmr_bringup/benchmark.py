@@ -277,10 +277,14 @@ def main(argv=None) -> int:
         "(default cell: trial1_sinusoid:measurement_noise:robust)",
     )
     args = parser.parse_args(argv)
+    out = Path(args.out)
+    try:  # before the runs: a folder that cannot be made would fail after them, the tables lost
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"dmr bench paper: --out {out}: cannot make the folder ({exc.strerror})", file=sys.stderr)
+        return 2
     results, elapsed = run(args.seeds, args.duration, args.workers, scheduler=args.scheduler)
     table = summarise(results)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     text = markdown(table, elapsed, args.seeds)
     (out / "tables.md").write_text(text)
     document = {"elapsed_s": elapsed, "seeds": args.seeds, "table": table}

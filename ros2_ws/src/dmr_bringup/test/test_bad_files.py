@@ -110,3 +110,13 @@ def test_sweep_refuses_an_out_that_is_a_file(tmp_path, capsys):
     taken.write_text("")
     assert sweep([str(spec), "--out", str(taken)]) == 2
     assert capsys.readouterr().err.strip() == f"dmr sweep: --out {taken}: cannot make the folder (File exists)"
+
+
+def test_bench_paper_refuses_an_out_that_is_a_file(tmp_path, capsys):
+    """Before its 35 s of runs (it ran them, then failed to make the folder with a traceback)."""
+    from dmr_bringup.benchmark import main as bench_paper
+
+    taken = tmp_path / "a file"
+    taken.write_text("")
+    assert bench_paper(["--out", str(taken), "--seeds", "1"]) == 2
+    assert capsys.readouterr().err.strip() == f"dmr bench paper: --out {taken}: cannot make the folder (File exists)"
