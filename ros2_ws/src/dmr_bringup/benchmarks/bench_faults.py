@@ -25,9 +25,9 @@ import yaml
 from dmr_common.topics import DIAGNOSTICS
 
 from dmr_bringup.analysis import load, series
-from dmr_bringup.closed_loop import json_ready
 from dmr_bringup.cluster import as_completed_results, dask_client
 from dmr_bringup.fault_metrics import fault_metrics, library_case
+from dmr_bringup.outputs import json_ready, make_out_folder
 from dmr_bringup.scenario import load_scenario
 
 AT = 20.0
@@ -168,7 +168,8 @@ def main(argv=None):
     parser.add_argument("--out", default="bench_out/faults")
     args = parser.parse_args(argv)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if not make_out_folder(out, "dmr bench faults"):
+        return 2
     data = base_scenario(args.duration)
     rows, traces = [], {}
     started = time.monotonic()
@@ -211,7 +212,8 @@ def main(argv=None):
     figure(traces, out / "faults.png")
     print(md)
     print(f"written: {out / 'faults.md'}, {out / 'faults.json'}, {out / 'faults.png'} ({time.monotonic() - started:.0f} s)")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -26,8 +26,9 @@ import numpy as np
 
 from dmr_dynamics.model import CASES
 
-from .closed_loop import json_ready, simulate
+from .closed_loop import simulate
 from .cluster import as_completed_results, dask_client
+from .outputs import json_ready, make_out_folder
 from .progress import Progress
 from .scenario import CASE_POSE_NOISE, PAPER_TRIALS, PAPER_VELOCITY_NOISE, MocapNoise, load_scenario
 
@@ -278,10 +279,7 @@ def main(argv=None) -> int:
     )
     args = parser.parse_args(argv)
     out = Path(args.out)
-    try:  # before the runs: a folder that cannot be made would fail after them, the tables lost
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"dmr bench paper: --out {out}: cannot make the folder ({exc.strerror})", file=sys.stderr)
+    if not make_out_folder(out, "dmr bench paper"):
         return 2
     results, elapsed = run(args.seeds, args.duration, args.workers, scheduler=args.scheduler)
     table = summarise(results)

@@ -82,7 +82,7 @@ def _simulate(args) -> int:
             c = data["estimate_consistency"]
             print(f"  estimate     95 % ellipse holds the truth {100 * c['coverage_95']:.1f} %; NEES {c['nees']:.2f} (2 when honest)")
     if args.json:
-        from .closed_loop import json_ready
+        from .outputs import json_ready
 
         with open(args.json, "w") as f:
             json.dump(json_ready(data), f, indent=2, allow_nan=False)

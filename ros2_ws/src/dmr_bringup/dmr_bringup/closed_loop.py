@@ -233,19 +233,6 @@ def _rms(a) -> float:
     return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
 
 
-def json_ready(value):
-    """`value` with each non-finite number as None, for `json.dumps(..., allow_nan=False)`: a
-    metric that has no value (a run no longer than its transient has no steady state) is null,
-    which every JSON reader takes, where Python's default NaN stops JSON.parse and jq."""
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def compute_metrics(rec: dict, transient: float, estimator: str = "measured", voltage_limit: float = DMRParams.voltage_limit) -> dict:
     """The paper's metrics from recorded series (also used by the bag reports)."""
     ex, ey = rec["x"] - rec["x_d"], rec["y"] - rec["y_d"]

@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 
 from .analysis import bag_metrics, load, series  # noqa: E402
 from .bag import check_bag
-from .closed_loop import json_ready
+from .outputs import json_ready
 
 
 def _save(fig, path):

@@ -44,6 +44,7 @@ import yaml
 
 from dmr_controller import CONTROLLERS
 
+from .outputs import make_out_folder
 from .progress import Progress
 from .scenario import load_scenario, parse_scenario, scenario_data
 
@@ -172,7 +173,8 @@ def plan(spec: dict, base_dir: Path = Path(".")) -> Sweep:
 
 def run_one(scenario: dict) -> dict:
     """One library run: `./dmr simulate --json`'s metrics, or the failure. Pure in its input."""
-    from .closed_loop import json_ready, simulate
+    from .closed_loop import simulate
+    from .outputs import json_ready
 
     start = time.perf_counter()
     try:
@@ -372,10 +374,7 @@ def main(argv=None) -> int:
         print(f"dmr sweep: {spec_path}: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out or Path("sweeps/out") / spec_path.stem)
-    try:  # before the cluster and the runs: a folder that cannot be made would fail after them
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"dmr sweep: --out {out}: cannot make the folder ({exc.strerror})", file=sys.stderr)
+    if not make_out_folder(out, "dmr sweep"):  # before the cluster and the runs
         return 2
     from .cluster import dask_client
 
