@@ -60,6 +60,11 @@ def node_parameters(
         port `port` is dmr_sim's pty link; `firmware` = (ELF, harness) puts the real firmware at the
         far end instead of the emulator) or on `hardware`; with a recorder writing `bag` unless None,
     with a viewer serving `view` unless None."""
+    if scenario.estimator != "particle_filter":  # the graph's velocities are the estimator node's
+        raise ValueError(
+            f"scenario key 'estimator': the graph runs the particle filter (the estimator node); "
+            f"{scenario.estimator!r} is the library loop's (./dmr simulate)"
+        )
     setup = run_setup(scenario)
     lockstep = bool(fast) and hardware is None
     sim_time = {"use_sim_time": lockstep}

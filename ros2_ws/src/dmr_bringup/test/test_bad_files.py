@@ -2,6 +2,7 @@
 and what is wrong, a non-zero exit, no traceback. In-process through the CLI's own entry point."""
 
 import pytest
+import yaml
 
 from dmr_bringup.analysis import write_bag
 from dmr_bringup.cli import main
@@ -120,3 +121,14 @@ def test_bench_paper_refuses_an_out_that_is_a_file(tmp_path, capsys):
     taken.write_text("")
     assert bench_paper(["--out", str(taken), "--seeds", "1"]) == 2
     assert capsys.readouterr().err.strip() == f"dmr bench paper: --out {taken}: cannot make the folder (File exists)"
+
+
+@pytest.mark.parametrize("estimator", ["ideal", "measured"])
+def test_the_graph_refuses_an_estimator_it_does_not_run(capsys, tmp_path, estimator):
+    """The graph's velocities are the estimator node's: a scenario asking for the library loop's
+    ideal or measured velocities had run the particle filter without a word."""
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({**yaml.safe_load((SCENARIO_DIR / "trial1_sinusoid.yaml").read_text()), "estimator": estimator}))
+    assert main(["launch", "sim", str(path), "--fast", "--no-record"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"the graph runs the particle filter (the estimator node); {estimator!r} is the library loop's (./dmr simulate)")
